@@ -1,0 +1,3 @@
+from maaip.cli import main
+
+main()

@@ -1,0 +1,27 @@
+"""Body states of a fighter from its generalized coordinates, with the simulator's own
+definitions (the same MuJoCo frame sensors the environment reads)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco.batch import Batch
+
+from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
+from maaip.sim.observations import BodyStates
+from maaip.sim.scene import body_state_model
+
+
+def body_states_from_motion(qpos: np.ndarray, qvel: np.ndarray, n_threads: int = 0) -> BodyStates:
+    """(T, 35) qpos and (T, 34) qvel of one fighter -> BodyStates with leading axis T."""
+    qpos = np.asarray(qpos, dtype=np.float64)
+    qvel = np.asarray(qvel, dtype=np.float64)
+    if qpos.ndim != 2 or qpos.shape[1] != QPOS_SIZE or qvel.shape != (qpos.shape[0], QVEL_SIZE):
+        raise ValueError(f"expected qpos (T, {QPOS_SIZE}) and qvel (T, {QVEL_SIZE}), got {qpos.shape} and {qvel.shape}")
+    model, (pos_i, quat_i, lin_i, ang_i) = body_state_model()
+    batch = Batch(model, nsim=len(qpos), nthread=n_threads)
+    batch.bind("qpos")[:] = qpos
+    batch.bind("qvel")[:] = qvel
+    batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    data = batch.bind("sensordata")
+    return BodyStates(pos=data[:, pos_i[0]], quat=data[:, quat_i[0]], linvel=data[:, lin_i[0]], angvel=data[:, ang_i[0]])
