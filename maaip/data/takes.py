@@ -1,0 +1,165 @@
+"""``takes.h5``: cleaned, resampled captures, the hand-over from ingest to retargeting.
+
+Layout (schema ``maaip.takes``, version 1)::
+
+    /                      attrs: schema, schema_version, maaip_version, settings (JSON)
+    /takes/<take>          attrs: sources (JSON list), sha256 (JSON list), format, kind,
+                                  rate_in, rate_out, markerset, actors (JSON list), report (JSON)
+    /takes/<take>/<actor>  attrs: labels (JSON list), markerset, parents (JSON, joints only)
+    /takes/<take>/<actor>/<clip>/positions     (T, M, 3) float32 m, NaN = no data
+    /takes/<take>/<actor>/<clip>/orientations  (T, M, 4) float32 (w, x, y, z), joints only
+                           attrs: t0 (s, from the start of the take), rate (Hz)
+
+Clips of the actors of one take are synchronous: clip ``k`` of every actor covers the
+same frames. ``kind`` is "markers" (C3D, TSV) or "joints" (BVH joint positions).
+Writing is atomic: a temporary file beside the target, renamed when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import h5py
+import numpy as np
+
+from maaip import __version__
+from maaip.errors import MaaipError
+
+SCHEMA = "maaip.takes"
+SCHEMA_VERSION = 1
+
+
+@dataclass
+class Clip:
+    """One contiguous stretch of good frames of one actor, at the output rate."""
+
+    positions: np.ndarray  # (T, M, 3) float32, metres
+    t0: float
+    rate: float
+    orientations: np.ndarray | None = None  # (T, M, 4), joints only
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+
+@dataclass
+class ActorTake:
+    """One actor of a take: its point labels and its clips."""
+
+    labels: list[str]
+    markerset: str
+    clips: list[Clip]
+    parents: list[int] | None = None  # joints only
+
+
+@dataclass
+class Take:
+    """One recording (or a manifest-defined group of files) after ingest."""
+
+    name: str
+    sources: list[str]
+    sha256: list[str]
+    format: str
+    kind: str  # "markers" or "joints"
+    rate_in: float
+    rate_out: float
+    markerset: str
+    actors: dict[str, ActorTake]
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+@contextmanager
+def atomic_path(target: Path | str) -> Iterator[Path]:
+    """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
+
+    On any exception the temporary file is removed and ``target`` is left untouched.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_takes(path: Path | str, takes: list[Take], settings: dict[str, Any] | None = None) -> None:
+    """Write ``takes`` to ``path`` atomically."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs["schema"] = SCHEMA
+        h5.attrs["schema_version"] = SCHEMA_VERSION
+        h5.attrs["maaip_version"] = __version__
+        h5.attrs["settings"] = json.dumps(settings or {})
+        root = h5.create_group("takes")
+        for take in takes:
+            g = root.create_group(take.name)
+            g.attrs.update(
+                sources=json.dumps(take.sources), sha256=json.dumps(take.sha256), format=take.format,
+                kind=take.kind, rate_in=float(take.rate_in), rate_out=float(take.rate_out),
+                markerset=take.markerset, actors=json.dumps(list(take.actors)), report=json.dumps(take.report),
+            )
+            for actor_name, actor in take.actors.items():
+                a = g.create_group(actor_name)
+                a.attrs["labels"] = json.dumps(actor.labels)
+                a.attrs["markerset"] = actor.markerset
+                if actor.parents is not None:
+                    a.attrs["parents"] = json.dumps(actor.parents)
+                for k, clip in enumerate(actor.clips):
+                    c = a.create_group(f"clip_{k:03d}")
+                    c.attrs["t0"] = float(clip.t0)
+                    c.attrs["rate"] = float(clip.rate)
+                    _dataset(c, "positions", clip.positions)
+                    if clip.orientations is not None:
+                        _dataset(c, "orientations", clip.orientations)
+
+
+def _dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
+    array = np.asarray(array, dtype=np.float32)
+    chunks = (min(len(array), 256), *array.shape[1:]) if len(array) else None
+    group.create_dataset(name, data=array, compression="gzip", compression_opts=4, chunks=chunks)
+
+
+def read_takes(path: Path | str) -> list[Take]:
+    """Read every take of a ``takes.h5``; a file of another kind is a MaaipError."""
+    path = Path(path)
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as exc:
+        raise MaaipError(f"{path}: not a readable HDF5 file ({exc})") from None
+    with h5:
+        if h5.attrs.get("schema") != SCHEMA:
+            raise MaaipError(f"{path}: not a maaip takes file (schema {h5.attrs.get('schema')!r})")
+        if int(h5.attrs.get("schema_version", -1)) != SCHEMA_VERSION:
+            raise MaaipError(f"{path}: takes schema version {h5.attrs.get('schema_version')} is not {SCHEMA_VERSION}")
+        takes = []
+        for name, g in h5["takes"].items():
+            actors = {}
+            for actor_name in json.loads(g.attrs["actors"]):
+                a = g[actor_name]
+                clips = []
+                for clip_name in sorted(a.keys()):
+                    c = a[clip_name]
+                    clips.append(Clip(
+                        positions=c["positions"][()], t0=float(c.attrs["t0"]), rate=float(c.attrs["rate"]),
+                        orientations=c["orientations"][()] if "orientations" in c else None,
+                    ))
+                parents = json.loads(a.attrs["parents"]) if "parents" in a.attrs else None
+                actors[actor_name] = ActorTake(json.loads(a.attrs["labels"]), str(a.attrs["markerset"]), clips, parents)
+            takes.append(Take(
+                name=name, sources=json.loads(g.attrs["sources"]), sha256=json.loads(g.attrs["sha256"]),
+                format=str(g.attrs["format"]), kind=str(g.attrs["kind"]), rate_in=float(g.attrs["rate_in"]),
+                rate_out=float(g.attrs["rate_out"]), markerset=str(g.attrs["markerset"]), actors=actors,
+                report=json.loads(g.attrs["report"]),
+            ))
+        return takes
