@@ -107,7 +107,6 @@ class FightEnv:
         self._qvel = self.batch.bind("qvel")
         self._ctrl = self.batch.bind("ctrl")
         self._sensordata = self.batch.bind("sensordata")
-        self._record: dict | None = None
         self._reference: tuple[np.ndarray, np.ndarray] | None = None
         layout = self.scene.sensors
         self._non_foot_pos = layout.body_pos[:, [self._body_index(b) for b in NON_FOOT_BODIES], 2]
@@ -207,17 +206,17 @@ class FightEnv:
             self._ctrl[:, self.scene.ctrl_index[f]] = targets[:, f]
 
         warnings_before = self.batch.warning[:, _BAD_STATE_WARNINGS, 0].sum(axis=1)
-        self._record = self.batch.rollout(SUBSTEPS, record=("sensordata",), out=self._record)
-        self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+        # Stage VEL at the new state makes body-state sensors current for the observation;
+        # a persistent batch starts its next step from it, so it costs nothing extra.
+        self.batch.step(nstep=SUBSTEPS, stage=mujoco.mjtStage.mjSTAGE_VEL)
         warned = self.batch.warning[:, _BAD_STATE_WARNINGS, 0].sum(axis=1) > warnings_before
 
-        substep_data = self._record["sensordata"]
-        blowup = warned | ~np.isfinite(substep_data).all(axis=(1, 2)) | ~np.isfinite(self._qvel).all(axis=1)
+        blowup = warned | ~np.isfinite(self._sensordata).all(axis=1) | ~np.isfinite(self._qvel).all(axis=1)
         hinge_speed = np.abs(self._qvel[:, self.scene.qvel_index[:, 6:].ravel()])
         blowup |= ~(hinge_speed <= self.config.max_joint_speed).all(axis=1)
 
         sensordata = np.where(blowup[:, None], 0.0, self._sensordata)
-        damage = damage_from_sensordata(np.where(blowup[:, None, None], 0.0, substep_data), self.scene.sensors)
+        damage = damage_from_sensordata(sensordata, self.scene.sensors)
         obs = self._observe(sensordata)
         fallen = self._fallen(sensordata) & (self.episode_length[:, None] + 1 > self.config.fall_grace_steps)
         fallen &= ~blowup[:, None]

@@ -20,8 +20,10 @@ def body_states_from_motion(qpos: np.ndarray, qvel: np.ndarray, n_threads: int =
         raise ValueError(f"expected qpos (T, {QPOS_SIZE}) and qvel (T, {QVEL_SIZE}), got {qpos.shape} and {qvel.shape}")
     model, (pos_i, quat_i, lin_i, ang_i) = body_state_model()
     batch = Batch(model, nsim=len(qpos), nthread=n_threads)
+    data = batch.bind("sensordata")  # bind before the call: outputs are filled by calls
     batch.bind("qpos")[:] = qpos
     batch.bind("qvel")[:] = qvel
     batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
-    data = batch.bind("sensordata")
-    return BodyStates(pos=data[:, pos_i[0]], quat=data[:, quat_i[0]], linvel=data[:, lin_i[0]], angvel=data[:, ang_i[0]])
+    return BodyStates(
+        pos=data[:, pos_i[0]], quat=data[:, quat_i[0]], linvel=data[:, lin_i[0]], angvel=data[:, ang_i[0]]
+    )

@@ -104,46 +104,50 @@ SELF_SIZE = SELF_SPEC.size  # 223
 FULL_SIZE = FULL_SPEC.size  # 274
 
 
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
-    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-    return np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    ).reshape(*quat.shape[:-1], 3, 3)
-
-
 def heading_frame(root_pos: np.ndarray, root_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Origin (..., 3) and world-from-heading rotation (..., 3, 3) of a fighter.
 
     The heading rotation is a pure yaw, so pelvis pitch and roll never leak into it.
     """
-    rot = quat_to_matrix(root_quat)
-    yaw = np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
+    c, s = _heading_cos_sin(root_quat)
     zero, one = np.zeros_like(c), np.ones_like(c)
-    heading = np.stack([c, -s, zero, s, c, zero, zero, zero, one], axis=-1).reshape(*yaw.shape, 3, 3)
+    heading = np.stack([c, -s, zero, s, c, zero, zero, zero, one], axis=-1).reshape(*c.shape, 3, 3)
     origin = root_pos * np.array([1.0, 1.0, 0.0])
     return origin, heading
 
 
-def _to_frame(vectors: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """Express world vectors (..., K, 3) in a heading frame (..., 3, 3): Hᵀ v."""
-    return np.einsum("...ji,...kj->...ki", heading, vectors)
+def _heading_cos_sin(root_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of yaw = atan2(R[1, 0], R[0, 0]), the pelvis x axis on the floor."""
+    x_axis = _body_axes(root_quat)[0]
+    yaw = np.arctan2(x_axis[..., 1], x_axis[..., 0])
+    return np.cos(yaw), np.sin(yaw)
 
 
-def _tan_norm(quat: np.ndarray, heading: np.ndarray) -> np.ndarray:
+def _body_axes(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World x and z axes (columns 0 and 2 of R) of (..., 4) quaternions (w, x, y, z)."""
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    x_axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+    z_axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+    return x_axis, z_axis
+
+
+def _to_frame(vectors: np.ndarray, cos_sin: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Express world vectors (..., K, 3) in a heading frame given by its yaw: Hᵀ v.
+
+    Hᵀ = [[c, s, 0], [-s, c, 0], [0, 0, 1]]; written out because a yaw is all it is.
+    """
+    c, s = cos_sin[0][..., None], cos_sin[1][..., None]
+    vx, vy = vectors[..., 0], vectors[..., 1]
+    return np.stack([c * vx + s * vy, c * vy - s * vx, vectors[..., 2]], axis=-1)
+
+
+def _tan_norm(quat: np.ndarray, cos_sin: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """(..., K, 4) world orientations -> (..., K, 6) tangent and normal in the heading frame."""
-    rot = quat_to_matrix(quat)
-    local = np.einsum("...ji,...kjl->...kil", heading, rot)  # Hᵀ R per body
-    return np.concatenate([local[..., :, 0], local[..., :, 2]], axis=-1)
+    x_axis, z_axis = _body_axes(quat)
+    return np.concatenate([_to_frame(x_axis, cos_sin), _to_frame(z_axis, cos_sin)], axis=-1)
 
 
-def _self_features(states: BodyStates, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+def _self_features(states: BodyStates, origin: np.ndarray, heading: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     lead = states.pos.shape[:-2]
     local_pos = _to_frame(states.pos[..., 1:, :] - origin[..., None, :], heading)
     parts = [
@@ -156,15 +160,19 @@ def _self_features(states: BodyStates, origin: np.ndarray, heading: np.ndarray) 
     return np.concatenate(parts, axis=-1)
 
 
+def _frame_of(states: BodyStates) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    return states.pos[..., 0, :] * np.array([1.0, 1.0, 0.0]), _heading_cos_sin(states.quat[..., 0, :])
+
+
 def observe_self(states: BodyStates) -> np.ndarray:
     """(..., 223) float32 self observation o_self."""
-    origin, heading = heading_frame(states.pos[..., 0, :], states.quat[..., 0, :])
+    origin, heading = _frame_of(states)
     return _self_features(states, origin, heading).astype(np.float32)
 
 
 def observe(self_states: BodyStates, opponent: BodyStates) -> np.ndarray:
     """(..., 274) float32 full observation o = [o_self, o_opp] of ``self_states``' fighter."""
-    origin, heading = heading_frame(self_states.pos[..., 0, :], self_states.quat[..., 0, :])
+    origin, heading = _frame_of(self_states)
     lead = self_states.pos.shape[:-2]
     opp_root = opponent.pos[..., 0:1, :] - origin[..., None, :]
     key_pos = opponent.pos[..., _KEY_INDEX, :] - origin[..., None, :]

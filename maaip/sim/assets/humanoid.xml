@@ -12,6 +12,8 @@
 
   Stand height 1.66 m, mass 50.8 kg. Hands are glove-sized spheres (boxing).
   PD control: position actuators (kp) with velocity damping (kv); no passive springs.
+  Armature 0.05 on every hinge: with 0.02 the forearms chatter (velocity flipping sign each
+  step) whenever a servo saturates its force limit, since the clamped kv term is explicit.
   This file holds one fighter and no floor: maaip.sim.scene attaches copies of it.
 -->
 <mujoco model="maaip_fighter">
@@ -19,7 +21,7 @@
   <option timestep="0.0083333333" integrator="implicitfast"/>
 
   <default>
-    <joint type="hinge" armature="0.02" damping="0" stiffness="0" limited="true"/>
+    <joint type="hinge" armature="0.05" damping="0" stiffness="0" limited="true"/>
     <geom condim="3" friction="1.0 0.05 0.01" rgba="0.75 0.62 0.5 1"/>
     <position inheritrange="1" forcelimited="true"/>
     <default class="abdomen">
@@ -68,7 +70,7 @@
           <geom name="head" type="sphere" pos="0 0 0.14" size="0.105" mass="3.5"/>
         </body>
 
-        <body name="right_upper_arm" pos="0 -0.19 0.26">
+        <body name="right_upper_arm" pos="0 -0.21 0.26">
           <joint name="right_shoulder_x" axis="1 0 0" range="-170 50"/>
           <joint name="right_shoulder_y" axis="0 1 0" range="-170 60"/>
           <joint name="right_shoulder_z" axis="0 0 1" range="-90 90"/>
@@ -82,7 +84,7 @@
           </body>
         </body>
 
-        <body name="left_upper_arm" pos="0 0.19 0.26">
+        <body name="left_upper_arm" pos="0 0.21 0.26">
           <joint name="left_shoulder_x" axis="1 0 0" range="-50 170"/>
           <joint name="left_shoulder_y" axis="0 1 0" range="-170 60"/>
           <joint name="left_shoulder_z" axis="0 0 1" range="-90 90"/>
@@ -97,11 +99,11 @@
         </body>
       </body>
 
-      <body name="right_thigh" pos="0 -0.09 -0.04">
+      <body name="right_thigh" pos="0 -0.08 -0.04">
         <joint name="right_hip_x" axis="1 0 0" range="-70 25"/>
         <joint name="right_hip_y" axis="0 1 0" range="-120 30"/>
         <joint name="right_hip_z" axis="0 0 1" range="-45 45"/>
-        <geom name="right_thigh" type="capsule" fromto="0 0 -0.04 0 0 -0.38" size="0.065" mass="5"/>
+        <geom name="right_thigh" type="capsule" fromto="0 0 -0.04 0 0 -0.38" size="0.06" mass="5"/>
         <body name="right_shin" pos="0 0 -0.44">
           <joint name="right_knee" axis="0 1 0" range="-3 150"/>
           <geom name="right_shin" type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.05" mass="2.3"/>
@@ -114,11 +116,11 @@
         </body>
       </body>
 
-      <body name="left_thigh" pos="0 0.09 -0.04">
+      <body name="left_thigh" pos="0 0.08 -0.04">
         <joint name="left_hip_x" axis="1 0 0" range="-25 70"/>
         <joint name="left_hip_y" axis="0 1 0" range="-120 30"/>
         <joint name="left_hip_z" axis="0 0 1" range="-45 45"/>
-        <geom name="left_thigh" type="capsule" fromto="0 0 -0.04 0 0 -0.38" size="0.065" mass="5"/>
+        <geom name="left_thigh" type="capsule" fromto="0 0 -0.04 0 0 -0.38" size="0.06" mass="5"/>
         <body name="left_shin" pos="0 0 -0.44">
           <joint name="left_knee" axis="0 1 0" range="-3 150"/>
           <geom name="left_shin" type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.05" mass="2.3"/>

@@ -1,0 +1,32 @@
+"""`maaip simulate` as a user runs it: JSON summary and clean errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from typer.testing import CliRunner
+
+from maaip.cli import app
+
+runner = CliRunner()
+
+
+def test_simulate_json_reports_speed_falls_and_damage_per_fighter() -> None:
+    result = runner.invoke(app, ["simulate", "--envs", "2", "--seconds", "1", "--json", "--seed", "3"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["steps_per_s"] > 0
+    assert summary["blowups"] >= 0
+    for key in ("falls", "damage_received", "damage_dealt"):
+        assert len(summary[key]) == 2, key
+    # Fighters start 1.5 m apart; whatever one receives the other dealt.
+    assert sum(summary["damage_received"]) == pytest.approx(sum(summary["damage_dealt"]))
+
+
+def test_simulate_rejects_an_unknown_action_mode_with_one_line_and_exit_2() -> None:
+    result = runner.invoke(app, ["simulate", "--envs", "1", "--seconds", "0.1", "--actions", "dance"])
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
