@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
-from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
+from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE, humanoid_model
 from maaip.sim.observations import BodyStates
 from maaip.sim.scene import body_state_model
 
@@ -27,3 +27,27 @@ def body_states_from_motion(qpos: np.ndarray, qvel: np.ndarray, n_threads: int =
     return BodyStates(
         pos=data[:, pos_i[0]], quat=data[:, quat_i[0]], linvel=data[:, lin_i[0]], angvel=data[:, ang_i[0]]
     )
+
+
+def motion_qvel(qpos: np.ndarray, rate: float) -> np.ndarray:
+    """(T, 35) qpos sampled at ``rate`` Hz -> (T, 34) qvel, with MuJoCo's own differences.
+
+    Central differences ``mj_differentiatePos(q[t-1], q[t+1]) / (2 dt)`` inside the clip and
+    one-sided ones at its ends, so the root's angular velocity is in MuJoCo's convention
+    (body frame of the free joint) and hinge rates match what the simulator integrates.
+    """
+    qpos = np.asarray(qpos, dtype=np.float64)
+    if qpos.ndim != 2 or qpos.shape[1] != QPOS_SIZE:
+        raise ValueError(f"expected qpos (T, {QPOS_SIZE}), got {qpos.shape}")
+    if rate <= 0:
+        raise ValueError(f"rate must be positive, got {rate}")
+    n = len(qpos)
+    qvel = np.zeros((n, QVEL_SIZE))
+    if n < 2:
+        return qvel
+    model = humanoid_model()
+    dt = 1.0 / rate
+    for t in range(n):
+        before, after = max(t - 1, 0), min(t + 1, n - 1)
+        mujoco.mj_differentiatePos(model, qvel[t], (after - before) * dt, qpos[before], qpos[after])
+    return qvel
