@@ -5,9 +5,10 @@ computed) and of bare ``mujoco.batch.Batch.step(nstep=4)`` on the same model wit
 kind of actions, measured alternately in one run; the figure (last line) is their ratio.
 Goal: >= 0.8 at N = 256 on 2 cores.
 
-Fallen fighters lying on the floor make more contacts and cost more physics, so the raw
-baseline resets a scene as the environment does (pelvis below the fall height), with one
-cheap check on qpos: both sides simulate the same mix of standing and falling fighters.
+Physics cost depends on the state (fighters lying on the floor or tangled make more
+contacts), so the raw baseline simulates the same states: each raw round starts from the
+environment's current states, and a scene whose pelvis drops below the fall height restarts
+from an initial state drawn as the environment draws them.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def main() -> None:
     raw.reset()
     raw_ctrl = raw.bind("ctrl")
     raw_qpos = raw.bind("qpos")
+    raw_qvel = raw.bind("qvel")
+    qpos_index, qvel_index = env.scene.qpos_index, env.scene.qvel_index
     root_z = env.scene.qpos_index[:, 2]
     rng = np.random.default_rng(0)
     low, high = action_bounds()
@@ -53,7 +56,15 @@ def main() -> None:
 
     raw_resets = [0]
 
+    def restart(ids: np.ndarray) -> None:
+        raw.reset(ids)
+        qpos, qvel = env.initial_states(len(ids))
+        for f in range(2):
+            raw_qpos[ids[:, None], qpos_index[f]] = qpos[:, f]
+            raw_qvel[ids[:, None], qvel_index[f]] = qvel[:, f]
+
     def time_raw() -> float:
+        raw_qpos[:], raw_qvel[:] = env.batch.bind("qpos"), env.batch.bind("qvel")
         start = time.perf_counter()
         for _ in range(args.steps):
             targets = action_to_hinge_targets(random_actions())
@@ -62,7 +73,7 @@ def main() -> None:
             raw.step(nstep=env.scene.substeps)
             fallen = np.flatnonzero((raw_qpos[:, root_z] < env.config.fall_pelvis_height).any(axis=1))
             if fallen.size:
-                raw.reset(fallen)
+                restart(fallen)
                 raw_resets[0] += fallen.size
         return args.envs * args.steps / (time.perf_counter() - start)
 

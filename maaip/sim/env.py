@@ -140,7 +140,7 @@ class FightEnv:
         ids = np.arange(self.n_envs) if ids is None else np.asarray(ids, dtype=np.int64)
         if len(ids) == 0:
             return self.obs
-        qpos, qvel = self._sample_initial_states(len(ids))
+        qpos, qvel = self.initial_states(len(ids))
         return self.reset_to_states(ids, qpos, qvel)
 
     def reset_to_states(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
@@ -162,7 +162,9 @@ class FightEnv:
         self.obs[ids] = self._observe(self._sensordata[ids])
         return self.obs
 
-    def _sample_initial_states(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def initial_states(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Draw ``k`` episode starts, qpos (k, F, 35) and qvel (k, F, 34): a reference state
+        with probability ``reference_probability``, else the default pose, randomly placed."""
         cfg = self.config
         qpos = np.zeros((k, self.n_fighters, QPOS_SIZE))
         qvel = np.zeros((k, self.n_fighters, QVEL_SIZE))
