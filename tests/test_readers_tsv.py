@@ -1,0 +1,246 @@
+"""QTM TSV reader: the real exports, the format's optional parts, and bad inputs."""
+
+from __future__ import annotations
+
+import signal
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+from maaip.data.capture import CaptureError
+from maaip.data.readers import read_capture, read_tsv
+
+class Hang(BaseException):
+    """Raised by :func:`deadline`; a BaseException so that the reader cannot swallow it."""
+
+
+@contextmanager
+def deadline(seconds: int) -> Iterator[None]:
+    """Fail (instead of hanging) when the block runs longer than ``seconds``."""
+
+    def on_alarm(signum: int, frame: object) -> None:
+        raise Hang(f"took longer than {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+ANIMATION_44 = (
+    "HeadL HeadTop HeadR HeadFront "
+    "LShoulderTop LShoulderBack LArm LElbowOut LWristOut LWristIn LHandOut LHandIn "
+    "RShoulderTop RShoulderBack RArm RElbowOut RWristOut RWristIn RHandOut RHandIn "
+    "Chest SpineTop BackL BackR WaistLFront WaistLBack WaistRBack WaistRFront "
+    "LThigh LKneeOut LShin LAnkleOut LHeelBack LForefootOut LToeTip LForefootIn "
+    "RThigh RKneeOut RShin RAnkleOut RHeelBack RForefootOut RToeTip RForefootIn"
+).split()
+
+
+@pytest.mark.shared
+def test_every_real_tsv_reads(shared_data: Path) -> None:
+    files = sorted(p for p in (shared_data / "tsv").rglob("*") if p.suffix.lower() == ".tsv")
+    assert files
+    for path in files:
+        capture = read_capture(path)
+        assert capture.format == "tsv" and capture.n_frames > 0 and capture.rate > 0
+        assert capture.valid.any()
+        assert np.nanmax(np.abs(capture.positions)) < 20.0  # metres
+        assert np.isnan(capture.positions[~capture.valid]).all()
+
+
+@pytest.mark.shared
+def test_qtm_animation_export(shared_data: Path) -> None:
+    path = shared_data / "tsv" / "qtm_animation_markerset_44.tsv"
+    capture = read_tsv(path)
+    assert sorted(capture.labels) == sorted(ANIMATION_44) and len(capture.labels) == 44
+    assert capture.rate == 200.0
+    # NO_OF_FRAMES says 15756; the file was trimmed: the rows win, and the note says so.
+    text = path.read_text()
+    n_rows = sum(1 for line in text.splitlines() if line[:1].isdigit())
+    assert capture.n_frames == n_rows < 15756
+    assert capture.metadata["frames_declared"] == 15756
+    assert any("15756" in note for note in capture.metadata["notes"])
+    # Zero triplets are gaps: RWristIn frames 1-4.
+    rwristin = capture.labels.index("RWristIn")
+    assert not capture.valid[:4, rwristin].any() and capture.valid[4:, rwristin].all()
+    assert capture.valid[:, capture.labels.index("HeadL")].all()
+    # Millimetres -> metres; the first HeadL sample is (-362.231, 146.565, 1193.163) mm.
+    np.testing.assert_allclose(capture.positions[0, capture.labels.index("HeadL")],
+                               [-0.362231, 0.146565, 1.193163])
+    # Frame and Time columns: timestamps from the Time column.
+    np.testing.assert_allclose(capture.timestamps, np.arange(capture.n_frames) * 0.005, atol=1e-9)
+    assert capture.first_frame == 1
+    assert capture.metadata["trajectory_types"]["HeadL"] == "Measured"
+
+
+def _write(tmp_path: Path, name: str, text: str, newline: str = "\n") -> Path:
+    path = tmp_path / name
+    path.write_bytes(text.replace("\n", newline).encode())
+    return path
+
+
+MINIMAL_HEADER = "NO_OF_FRAMES\t3\nNO_OF_MARKERS\t2\nFREQUENCY\t100\nMARKER_NAMES\tA\tB\n"
+ROWS = [[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [1.5, 2.5, 3.5, 4.5, 5.5, 6.5], [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]]
+
+
+def _rows(lead: bool = False, trailing_tab: bool = False) -> str:
+    out = []
+    for i, row in enumerate(ROWS):
+        fields = ([str(i + 1), f"{i * 0.01:.5f}"] if lead else []) + [f"{v:.3f}" for v in row]
+        out.append("\t".join(fields) + ("\t" if trailing_tab else ""))
+    return "\n".join(out) + "\n"
+
+
+def _expected() -> np.ndarray:
+    return np.array(ROWS).reshape(3, 2, 3) / 1000.0
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+@pytest.mark.parametrize("lead", [False, True])
+@pytest.mark.parametrize("trailing_tab", [False, True])
+@pytest.mark.parametrize("column_row", [False, True])
+def test_optional_parts(tmp_path: Path, newline: str, lead: bool, trailing_tab: bool, column_row: bool) -> None:
+    columns = ""
+    if column_row:
+        columns = "\t".join((["Frame", "Time"] if lead else []) + ["A X", "A Y", "A Z", "B X", "B Y", "B Z"])
+        columns += "\t\n" if trailing_tab else "\n"
+    path = _write(tmp_path, "t.tsv", MINIMAL_HEADER + columns + _rows(lead, trailing_tab), newline)
+    capture = read_tsv(path)
+    assert capture.labels == ["A", "B"] and capture.rate == 100.0
+    np.testing.assert_allclose(capture.positions, _expected())
+    assert capture.metadata["columns"] == (["frame", "time"] if lead else [])
+
+
+def test_tolerant_header_and_events(tmp_path: Path) -> None:
+    # No FILE_VERSION, unknown keys, EVENT lines (name, frame, time), NO_OF_FRAMES disagreeing.
+    header = ("NO_OF_FRAMES\t99\nNO_OF_CAMERAS\t8\nNO_OF_MARKERS\t2\nFREQUENCY\t100\n"
+              "SOME_FUTURE_KEY\tx\ty\nEVENT\tPunch\t2\t0.010\nEVENT\tStart\t1\t0.000\n"
+              "DATA_INCLUDED\t3D\nMARKER_NAMES\tA\tB\t\n")
+    capture = read_tsv(_write(tmp_path, "h.tsv", header + _rows(lead=True)))
+    assert capture.n_frames == 3
+    assert capture.events == [("Start", 0.0), ("Punch", pytest.approx(0.01))]
+    assert capture.metadata["header"]["SOME_FUTURE_KEY"] == ["x", "y"]
+    assert capture.metadata["cameras"] == 8
+    assert any("99" in note for note in capture.metadata["notes"])
+
+
+def test_only_a_time_column_and_rate_from_it(tmp_path: Path) -> None:
+    rows = "".join(f"{i / 50:.4f}\t" + "\t".join(f"{v:.3f}" for v in row) + "\n" for i, row in enumerate(ROWS))
+    header = "NO_OF_MARKERS\t2\nMARKER_NAMES\tA\tB\n"  # no FREQUENCY: estimated from Time
+    capture = read_tsv(_write(tmp_path, "time.tsv", header + rows))
+    assert capture.metadata["columns"] == ["time"]
+    assert capture.rate == pytest.approx(50.0)
+    np.testing.assert_allclose(capture.positions, _expected())
+    with pytest.raises(CaptureError, match="FREQUENCY"):
+        read_tsv(_write(tmp_path, "norate.tsv", header + _rows()))
+    assert read_tsv(tmp_path / "norate.tsv", rate=120.0).rate == 120.0
+
+
+def test_gaps_zero_triplets_and_null_strings(tmp_path: Path) -> None:
+    text = MINIMAL_HEADER + "1\t2\t3\t0\t0\t0\nNULL\tNULL\tNULL\t4\t5\t6\n0\t0\t7\t1\t1\t1\n"
+    capture = read_tsv(_write(tmp_path, "gaps.tsv", text))
+    np.testing.assert_array_equal(capture.valid, [[True, False], [False, True], [True, True]])
+    assert capture.positions[2, 0, 2] == pytest.approx(0.007)  # a partial zero is data
+    custom = read_tsv(_write(tmp_path, "dash.tsv", text.replace("NULL", "-")), null_string="-")
+    np.testing.assert_array_equal(custom.valid, capture.valid)
+    with pytest.raises(CaptureError, match="not a number"):
+        read_tsv(tmp_path / "dash.tsv")  # "-" is not the default null string
+
+
+def test_empty_null_string_keeps_trailing_gaps(tmp_path: Path) -> None:
+    text = MINIMAL_HEADER + "1\t2\t3\t\t\t\n1\t2\t3\t4\t5\t6\t\n\t\t\t4\t5\t6\n"
+    capture = read_tsv(_write(tmp_path, "empty_null.tsv", text), null_string="")
+    np.testing.assert_array_equal(capture.valid, [[True, False], [True, True], [False, True]])
+
+
+def test_units_and_up_axis_overrides(tmp_path: Path) -> None:
+    path = _write(tmp_path, "u.tsv", MINIMAL_HEADER + _rows())
+    metres = read_tsv(path, units="m")
+    np.testing.assert_allclose(metres.positions, _expected() * 1000.0)
+    y_up = read_tsv(path, up_axis="y")
+    expected = _expected()
+    np.testing.assert_allclose(y_up.positions, np.stack([expected[..., 0], -expected[..., 2], expected[..., 1]], -1))
+
+
+@pytest.mark.parametrize("text, match", [
+    ("", "no MARKER_NAMES"),
+    (MINIMAL_HEADER, "no data rows"),
+    (MINIMAL_HEADER + "1\t2\t3\t4\t5\n", "fields"),
+    (MINIMAL_HEADER + "1\t2\t3\t4\t5\t6\n1\t2\t3\n", "line 6"),
+    (MINIMAL_HEADER + "1\t2\t3\t4\tfive\t6\n", "not a number"),
+    ("NO_OF_FRAMES\t1\nMARKER_NAMES\tA\nFREQUENCY\tfast\n1\t2\t3\n", "FREQUENCY"),
+])
+def test_malformed_is_a_clean_error(tmp_path: Path, text: str, match: str) -> None:
+    path = _write(tmp_path, "bad.tsv", text)
+    with pytest.raises(CaptureError, match=match) as info:
+        read_tsv(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def test_garbage_bytes(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    for i in range(4):
+        path = tmp_path / f"garbage{i}.tsv"
+        path.write_bytes(rng.integers(0, 256, 5000 * (i + 1), dtype=np.uint8).tobytes())
+        started = time.monotonic()
+        with deadline(5), pytest.raises(CaptureError) as info:
+            read_capture(path)
+        assert time.monotonic() - started < 5
+        assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+@pytest.mark.shared
+def test_truncated_real_tsv_at_many_offsets(tmp_path: Path, shared_data: Path) -> None:
+    source_path = shared_data / "tsv" / "qtm_animation_markerset_44.tsv"
+    source = source_path.read_bytes()
+    full = read_tsv(source_path)
+    path = tmp_path / "truncated.tsv"
+    errors = 0
+    offsets = sorted(set(np.linspace(0, len(source) - 1, 80).astype(int).tolist()))
+    for offset in offsets:
+        path.write_bytes(source[:offset])
+        started = time.monotonic()
+        try:
+            with deadline(5):
+                capture = read_tsv(path)
+        except CaptureError as exc:
+            assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+            errors += 1
+        else:
+            # A cut at a line end (or inside a row's last number) leaves whole rows: a prefix of the
+            # full capture, except possibly that last number.
+            n = capture.n_frames
+            assert 0 < n <= full.n_frames
+            np.testing.assert_array_equal(capture.positions[:n - 1], full.positions[:n - 1])
+            np.testing.assert_array_equal(capture.positions[n - 1].ravel()[:-1], full.positions[n - 1].ravel()[:-1])
+        assert time.monotonic() - started < 5
+    assert errors >= len(offsets) * 0.8  # most cuts fall inside a row
+
+
+@pytest.mark.shared
+def test_fast_and_checking_parsers_agree(shared_data: Path) -> None:
+    from maaip.data.readers import tsv
+
+    text = (shared_data / "tsv" / "qtm_animation_markerset_44.tsv").read_text()
+    body = text[text.index("\n1\t") + 1:]
+    width = 2 + 3 * 44
+    fast = tsv._fast_table(body, width, "NULL")
+    slow = tsv._slow_table(body, 1, width, ["frame", "time"], 44, "NULL", "x.tsv")
+    assert fast is not None and fast.shape == (50, width)
+    np.testing.assert_array_equal(fast, slow)
+    # With null strings and CRLF too.
+    crlf = body.replace("\n", "\r\n").replace("-362.231", "NULL")
+    fast = tsv._fast_table(crlf, width, "NULL")
+    slow = tsv._slow_table(crlf, 1, width, ["frame", "time"], 44, "NULL", "x.tsv")
+    assert fast is not None and np.isnan(fast[0, 2])
+    np.testing.assert_array_equal(fast, slow)
+    # Rows of another width are left to the checking parser (which names the line).
+    assert tsv._fast_table(body.replace("\t0.00500\t", "\t"), width, "NULL") is None
