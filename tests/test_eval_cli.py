@@ -1,0 +1,107 @@
+"""`maaip render`, `maaip export-bvh` and `maaip report curves|imitation` as a user runs them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from maaip.cli import app
+from maaip.data.datasets import MotionClip, build_interaction, build_single, write_interaction, write_single
+from maaip.sim.humanoid import BODY_NAMES, QVEL_SIZE, joint_ranges
+from maaip.sim.kinematics import body_states_from_motion
+from maaip.sim.scene import build_scene
+
+runner = CliRunner()
+RATE = 30.0
+
+
+def _motion(frames: int, phase: float, qpos0: np.ndarray) -> np.ndarray:
+    """Every hinge swinging through a third of its range, the root walking forward."""
+    t = np.arange(frames)[:, None] / RATE
+    qpos = np.tile(qpos0, (frames, 1))
+    lo, hi = joint_ranges().T
+    qpos[:, 7:] = (lo + hi) / 2 + 0.3 * (hi - lo) / 2 * np.sin(2 * np.pi * 0.7 * t + phase + np.arange(28))
+    qpos[:, 0] += 0.2 * t[:, 0]
+    return qpos
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory) -> dict[str, object]:
+    root = tmp_path_factory.mktemp("eval_data")
+    scene = build_scene()
+    qpos0 = scene.default_qpos()[scene.qpos_index]
+    pair = tuple(MotionClip(name=f"spar/clip000/{'AB'[f]}", take="spar", actor="AB"[f], rate=RATE,
+                            qpos=_motion(12, 1.3 * f, qpos0[f])) for f in (0, 1))
+    singles = [MotionClip(name=f"solo/{k}", take="solo", actor="A", rate=RATE, qpos=_motion(10, k, qpos0[0]))
+               for k in range(2)]
+    write_single(root / "ds.h5", build_single(singles))
+    write_interaction(root / "duo.h5", build_interaction([pair]))
+    return {"root": root, "ds": root / "ds.h5", "duo": root / "duo.h5", "pair": pair, "singles": singles}
+
+
+def test_render_a_pair_and_a_single_clip(datasets, tmp_path) -> None:
+    out = tmp_path / "frames"
+    result = runner.invoke(app, ["render", str(datasets["duo"]), "--clip", "spar/clip000", "-o", str(out),
+                                 "--width", "160", "--height", "120", "--frames", "2"])
+    assert result.exit_code == 0, result.output
+    assert "spar/clip000/A + spar/clip000/B" in result.stdout and "2 frames" in result.stdout
+    assert len(list(out.glob("frame_*.png"))) == 2
+    # 15 fps from a 30 Hz clip: every other frame, so playback stays real-time (10 frames -> 5).
+    result = runner.invoke(app, ["render", str(datasets["ds"]), "--clip", "1", "-o", str(tmp_path / "solo.mp4"),
+                                 "--width", "160", "--height", "120", "--fps", "15"])
+    assert result.exit_code == 0, result.output
+    assert "solo/1" in result.stdout and "5 frames at 15 fps, 1 fighter" in result.stdout
+    assert (tmp_path / "solo.mp4").stat().st_size > 0
+
+
+def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
+    cases = [
+        (["render", str(tmp_path), "-o", str(tmp_path / "a.mp4")], "policy rollouts need a trained run (not implemented yet)"),
+        (["render", str(datasets["ds"]), "--clip", "nope", "-o", str(tmp_path / "a.mp4")], "no clip named 'nope' (clips: solo/0, solo/1)"),
+        (["render", str(datasets["ds"]), "--clip", "7", "-o", str(tmp_path / "a.mp4")], "clip index 7 is out of range"),
+        (["render", str(tmp_path / "none.h5"), "-o", str(tmp_path / "a.mp4")], "no such file"),
+    ]
+    for args, message in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert message in " ".join(result.stderr.split()), result.stderr
+        assert "Traceback" not in result.output
+    assert not (tmp_path / "a.mp4").exists()
+
+
+def test_export_bvh_of_either_fighter_recovers_its_joints(datasets, tmp_path) -> None:
+    from maaip.data.readers.bvh import read_bvh
+
+    for args, fighter in ((["--clip", "spar/clip000/B"], 1), (["--clip", "0", "--fighter", "0"], 0)):
+        out = tmp_path / f"f{fighter}.bvh"
+        result = runner.invoke(app, ["export-bvh", str(datasets["duo"]), *args, "-o", str(out)])
+        assert result.exit_code == 0, result.output
+        assert f"(fighter {fighter})" in result.stdout
+        clip = datasets["pair"][fighter]
+        expected = body_states_from_motion(clip.qpos, np.zeros((clip.n_frames, QVEL_SIZE))).pos
+        capture = read_bvh(out)
+        got = capture.positions[:, [capture.labels.index(n) for n in BODY_NAMES]]
+        assert np.abs(got - expected).max() < 1e-3
+    result = runner.invoke(app, ["export-bvh", str(datasets["ds"]), "--fighter", "1", "-o", str(tmp_path / "x.bvh")])
+    assert result.exit_code == 2 and "--fighter 1 is not in 0" in result.stderr
+    result = runner.invoke(app, ["export-bvh", str(datasets["root"] / "ds.h5"), "-o", str(tmp_path / "s.bvh")])
+    assert result.exit_code == 0 and "solo/0" in result.stdout
+
+
+def test_report_curves_and_imitation(datasets, tmp_path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.csv").write_text("iteration,return_mean,fall_rate\n0,0.1,0.5\n1,0.3,0.4\n2,0.4,0.2\n")
+    result = runner.invoke(app, ["report", "curves", str(run), "-o", str(tmp_path / "c.png")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "c.png").stat().st_size > 0 and "returns and rewards (1)" in result.stdout
+    result = runner.invoke(app, ["report", "curves", str(run), "--columns", "kl", "-o", str(tmp_path / "d.png")])
+    assert result.exit_code == 2 and "no column 'kl'" in result.stderr
+
+    result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["ds"]),
+                                 "--interaction", str(datasets["duo"])])
+    assert result.exit_code == 2 and "not implemented yet" in result.stderr
+    result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["duo"]),
+                                 "--interaction", str(datasets["duo"])])
+    assert result.exit_code == 2 and "expected the single one" in result.stderr

@@ -1,0 +1,141 @@
+"""Imitation scores on synthetic transitions: same distribution ~1.0 / ~0.5 / full coverage,
+shifted clearly worse, mode collapse visible in coverage; engagement helpers by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maaip.eval.imitation import (
+    Rollout, block_ids, classifier_accuracy, coverage, falls_per_minute, hits_per_minute, imitation_report,
+    mean_fighter_distance, nearest_neighbour_ratio, rollout_segment_ids, split_halves,
+)
+
+CLIPS, PER_CLIP, DIM, SEGMENT = 8, 240, 16, 30
+
+
+@pytest.fixture(scope="module")
+def modes() -> np.ndarray:
+    return np.random.default_rng(0).normal(scale=3.0, size=(CLIPS, DIM))
+
+
+def _draw(modes: np.ndarray, clips, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """PER_CLIP samples around each listed clip's mode (one clip = one motion style)."""
+    rng = np.random.default_rng(seed)
+    clips = np.asarray(clips)
+    x = np.concatenate([modes[k] + rng.normal(size=(PER_CLIP, DIM)) for k in clips])
+    return x, np.repeat(clips, PER_CLIP)
+
+
+@pytest.fixture(scope="module")
+def data(modes):
+    return _draw(modes, np.arange(CLIPS), seed=1)
+
+
+def _scores(rollout: np.ndarray, data) -> tuple[float, float, float]:
+    x, clip_index = data
+    segments = np.arange(len(rollout)) // SEGMENT
+    return (nearest_neighbour_ratio(rollout, x, clip_index).ratio,
+            classifier_accuracy(rollout, x).accuracy,
+            coverage(rollout, segments, x, clip_index).coverage)
+
+
+def test_rollouts_like_the_data_score_one_half_and_full_coverage(modes, data) -> None:
+    same, _ = _draw(modes, np.arange(CLIPS), seed=2)
+    ratio, accuracy, covered = _scores(same, data)
+    assert ratio == pytest.approx(1.0, abs=0.08)
+    assert accuracy == pytest.approx(0.5, abs=0.07)
+    assert covered == 1.0
+
+
+def test_shifted_rollouts_score_clearly_worse(modes, data) -> None:
+    same, _ = _draw(modes, np.arange(CLIPS), seed=2)
+    ratio, accuracy, _ = _scores(same + 1.0, data)
+    assert ratio > 1.2
+    assert accuracy > 0.9
+
+
+def test_mode_collapse_shows_in_coverage(modes, data) -> None:
+    collapsed, _ = _draw(modes, [0, 1] * (CLIPS // 2), seed=3)  # only two of eight styles
+    x, clip_index = data
+    score = coverage(collapsed, np.arange(len(collapsed)) // SEGMENT, x, clip_index)
+    assert score.coverage == 2 / CLIPS and score.clips_won == 2
+    assert score.segments_per_clip[2:] == [0] * (CLIPS - 2) and sum(score.segments_per_clip) == score.n_segments
+    # Each transition is still realistic: the nearest-neighbour ratio alone would not tell.
+    assert nearest_neighbour_ratio(collapsed, x, clip_index).ratio < 1.1
+
+
+def test_motion_far_from_all_data_wins_no_clip_in_the_report(modes, data) -> None:
+    from maaip.eval.imitation import prior_score
+
+    x, clip_index = data
+    same, _ = _draw(modes, np.arange(CLIPS), seed=2)
+    segments = np.arange(len(same)) // SEGMENT
+    assert coverage(same + 20.0, segments, x, clip_index).coverage > 0  # nearest to something anyway
+    far = prior_score(same + 20.0, segments, x, clip_index, CLIPS)
+    assert far.coverage.coverage == 0.0 and far.coverage.n_voting == 0
+    near = prior_score(same, segments, x, clip_index, CLIPS)
+    assert near.coverage.coverage == 1.0 and near.coverage.n_voting == near.coverage.n_segments
+
+
+def test_halves_are_made_of_whole_blocks_of_a_clip() -> None:
+    clip_index = np.repeat([0, 1, 2], [70, 50, 40])
+    ids = block_ids(len(clip_index), clip_index, 30)
+    assert len(np.unique(ids)) == 3 + 2 + 2  # 70 -> 30+30+10, 50 -> 30+20, 40 -> 30+10
+    in_a = split_halves(len(clip_index), clip_index, 30, seed=4)
+    for block in np.unique(ids):
+        assert len(np.unique(in_a[ids == block])) == 1
+    assert 0 < in_a.sum() < len(in_a)
+
+
+def test_segments_restart_with_each_episode() -> None:
+    done = np.zeros((7, 2), dtype=bool)
+    done[2, 0] = True  # env 0: episode of steps 0..2, then 3..6
+    ids = rollout_segment_ids(done, segment=3)
+    assert len({ids[0, 0], ids[1, 0], ids[2, 0]}) == 1
+    assert ids[3, 0] != ids[2, 0] and ids[3, 0] == ids[5, 0] != ids[6, 0]
+    assert ids[0, 1] == ids[2, 1] != ids[3, 1] and not set(ids[:, 0]) & set(ids[:, 1])
+
+
+def test_engagement_helpers_count_by_hand() -> None:
+    steps, rate = 60, 30.0  # two seconds, one env
+    fallen = np.zeros((steps, 1, 2), dtype=bool)
+    fallen[10, 0, 1] = True
+    np.testing.assert_allclose(falls_per_minute(fallen, rate), [0.0, 30.0])  # 1 fall in 2 s
+    dealt = np.zeros((steps, 1, 2))
+    dealt[5:9, 0, 0] = 200.0  # one long contact: one hit
+    dealt[20, 0, 0] = 200.0
+    dealt[30, 0, 1] = 5.0  # below the threshold
+    np.testing.assert_allclose(hits_per_minute(dealt, rate, threshold=10.0), [60.0, 0.0])
+    root = np.zeros((steps, 1, 2, 3))
+    root[:, 0, 1, :2] = [3.0, 4.0]
+    root[:, 0, 1, 2] = 9.0  # height does not count
+    assert mean_fighter_distance(root) == pytest.approx(5.0)
+
+
+def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
+    """The plumbing from env-shaped rollout arrays to per-prior transitions (tiny feature sizes are
+    not allowed: the report slices the real 223 / 274 observation layout)."""
+    from types import SimpleNamespace
+
+    from maaip.sim.observations import FULL_SIZE, SELF_SIZE
+
+    rng = np.random.default_rng(5)
+    steps, envs = 40, 3
+    obs = rng.normal(size=(steps, envs, 2, FULL_SIZE)).astype(np.float32)
+    next_obs = rng.normal(size=(steps, envs, 2, FULL_SIZE)).astype(np.float32)
+    n = 200
+    single = SimpleNamespace(obs=rng.normal(size=(n, SELF_SIZE)), next_obs=rng.normal(size=(n, SELF_SIZE)),
+                             clip_index=np.repeat([0, 1], n // 2), clips=[None, None])
+    duo = SimpleNamespace(obs=rng.normal(size=(2, n, FULL_SIZE)), next_self_obs=rng.normal(size=(2, n, SELF_SIZE)),
+                          clip_index=np.repeat([0, 1, 2, 3], n // 4), pairs=[None] * 4)
+    done = np.zeros((steps, envs), dtype=bool)
+    done[19] = True
+    rollout = Rollout(obs, next_obs, done, np.zeros((steps, envs, 2), bool), np.zeros((steps, envs, 2)),
+                      np.zeros((steps, envs, 2, 3)) + [[0, 0, 0], [1, 0, 0]], 30.0)
+    report = imitation_report(rollout, single, duo, segment=10)
+    assert report.single.coverage.n_clips == 2 and report.interaction.coverage.n_clips == 4
+    assert report.single.coverage.n_segments == envs * 2 * 2 * 2  # envs x episodes x chunks x fighters
+    assert report.single.nearest_neighbour.n_rollout == steps * envs * 2
+    assert report.mean_distance_m == pytest.approx(1.0)
+    assert report.to_dict()["interaction"]["classifier"]["n_test"] > 0
