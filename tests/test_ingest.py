@@ -1,0 +1,170 @@
+"""`maaip ingest` end to end: real files, synthetic two-fighter C3D, errors, manifests, JSON."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from maaip.cli import app
+from maaip.data.c3d_writer import write_c3d
+from maaip.data.ingest import IngestConfig, ingest, sample_masks
+from maaip.data.takes import read_takes
+from test_cleaning import fighters  # the synthetic two-fighter generator of the cleaning tests
+
+runner = CliRunner()
+TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed"}
+
+
+def _synthetic_c3d(path: Path, seconds: float = 4.0, burst: bool = True) -> np.ndarray:
+    capture, _ = fighters(seconds=seconds)
+    positions = capture.positions.copy()
+    if burst:  # A's LHandOut flies 15 cm off for 60 ms
+        k = capture.labels.index("A_LHandOut")
+        positions[300:312, k] += [0.0, 0.15, 0.0]
+    write_c3d(path, positions, capture.labels, 200.0)
+    return positions
+
+
+def test_cli_json_on_a_synthetic_two_fighter_capture(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "spar.c3d")
+    out = tmp_path / "takes.h5"
+    result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(out), "--json", "--max-gap-ms", "80"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)  # exactly one JSON object on stdout
+    assert set(report) == {"takes", "errors"} and report["errors"] == []
+    (take,) = report["takes"]
+    assert set(take) == TAKE_KEYS
+    assert take["actors"] == ["A", "B"] and take["format"] == "c3d"
+    assert take["rate_in"] == 200.0 and take["rate_out"] == 30.0
+    assert take["frames_in"] == 800 and take["clips"] == 1 and take["frames_out"] == 120
+    (stored,) = read_takes(out)
+    assert stored.kind == "markers" and stored.markerset == "qualisys_animation"
+    clip = stored.actors["A"].clips[0]
+    assert clip.positions.shape == (120, 44, 3) and clip.rate == 30.0 and clip.t0 == 0.0
+    assert stored.report["flagged_samples"]["speed"] >= 12
+    assert stored.report["thresholds"]["max_gap_s"] == pytest.approx(0.08)
+    with h5py.File(out) as h5:
+        assert json.loads(h5.attrs["settings"])["cleaning"]["max_gap_s"] == pytest.approx(0.08)
+    # Synchronous clips for both actors.
+    assert [c.n_frames for c in stored.actors["B"].clips] == [120]
+
+
+def test_table_output_and_options(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
+    out = tmp_path / "t.h5"
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out), "--rate", "25", "--markerset", "qualisys_animation"])
+    assert result.exit_code == 0, result.output
+    assert "spar" in result.stdout and "wrote 1 takes" in result.stdout
+    assert read_takes(out)[0].rate_out == 25.0
+    bad = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "x.h5"), "--markerset", "nope"])
+    assert bad.exit_code == 2 and "nope" in bad.stderr and not (tmp_path / "x.h5").exists()
+
+
+def test_unreadable_file_is_skipped_and_exit_2_after_writing_the_others(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "good.c3d", burst=False)
+    (tmp_path / "garbage.c3d").write_bytes(b"\x00not a c3d file at all" * 40)
+    out = tmp_path / "takes.h5"
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out), "--json"])
+    assert result.exit_code == 2
+    report = json.loads(result.stdout)
+    assert [t["name"] for t in report["takes"]] == ["good"]
+    assert len(report["errors"]) == 1 and report["errors"][0]["source"].endswith("garbage.c3d")
+    assert "garbage.c3d" in report["errors"][0]["error"]
+    assert "garbage.c3d" in result.stderr and "Traceback" not in result.stderr
+    assert out.exists() and [t.name for t in read_takes(out)] == ["good"]
+
+
+def test_nothing_readable_writes_nothing(tmp_path: Path) -> None:
+    (tmp_path / "empty.c3d").write_bytes(b"")
+    (tmp_path / "junk.tsv").write_text("this is\tnot\na qtm file\n")
+    out = tmp_path / "takes.h5"
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out)])
+    assert result.exit_code == 2
+    assert "empty.c3d" in result.stderr and "junk.tsv" in result.stderr
+    assert not out.exists() and not list(tmp_path.glob(".takes.h5*"))
+    missing = runner.invoke(app, ["ingest", str(tmp_path / "nowhere"), "-o", str(out)])
+    assert missing.exit_code == 2 and "nowhere" in missing.stderr
+
+
+def test_sample_masks_score_a_known_corruption(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "spar.c3d")
+    masks = sample_masks(tmp_path / "spar.c3d")
+    k = masks.labels.index("A_LHandOut")
+    assert masks.flagged[300:312, k].all()
+    assert masks.flagged.sum() <= 12 + 4  # the burst plus its margin
+    assert masks.removed[300:312, k].all() and masks.keep.all()
+    assert masks.actor_columns["A"][0] == masks.labels.index("A_HeadL")
+
+
+@pytest.mark.shared
+def test_real_files_ingest_or_fail_cleanly(shared_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "takes.h5"
+    result = ingest([shared_data / "c3d", shared_data / "tsv"], out)
+    errors = {Path(e["source"]).name for e in result.errors}
+    files = sorted(p for p in [*(shared_data / "c3d").rglob("*"), *(shared_data / "tsv").rglob("*")]
+                   if p.suffix.lower() in (".c3d", ".tsv"))
+    assert errors == {p.name for p in files if p.parent.name == "bad"}
+    assert all("bad_parameter_section.c3d" in e["error"] for e in result.errors)
+    assert len(result.takes) == len(files) - len(errors)
+    takes = {t.name: t for t in read_takes(out)}
+    tennis = takes["two_actors-kinematics_tennis_serve_2players"]
+    assert list(tennis.actors) == ["Derrick", "Viktor"] and tennis.markerset == "plug_in_gait"
+    assert all(len(a.labels) == 39 for a in tennis.actors.values())
+    assert tennis.rate_in == 50.0 and sum(c.n_frames for c in tennis.actors["Derrick"].clips) > 250
+    assert takes["vicon-Vicon"].report["split"]["objects"] == ["boite"]
+    tsv = takes["qtm_animation_markerset_44"]
+    assert tsv.markerset == "qualisys_animation" and len(tsv.actors["actor"].labels) == 44
+    # The 44-marker export is only 0.25 s long: ingested, but no clip reaches 1 s.
+    assert tsv.report["removed"]["short_clip"] + tsv.report["removed"]["long_gap"] == 50
+
+
+@pytest.mark.shared
+def test_bvh_pair_from_a_manifest_is_one_two_actor_take(shared_data: Path, tmp_path: Path) -> None:
+    pair = shared_data / "bvh" / "cmu_pair_18_01_19_01"
+    for name in ("18_01.bvh", "19_01.bvh"):
+        shutil.copy(pair / name, tmp_path / name)  # a temporary folder, not the repository
+    (tmp_path / "captures.toml").write_text(
+        'version = 1\n[[take]]\nname = "handshake"\nfiles = ["18_01.bvh", "19_01.bvh"]\n'
+        'actors = ["A", "B"]\nrate = 30.0\ntime_range = [0.1, inf]\n')
+    out = tmp_path / "takes.h5"
+    result = ingest([tmp_path], out, IngestConfig(rate_out=15.0))
+    assert result.errors == [] and [t.name for t in result.takes] == ["handshake"]
+    (take,) = read_takes(out)
+    assert take.kind == "joints" and take.format == "bvh" and list(take.actors) == ["A", "B"]
+    assert take.report["removed"]["time_range"] == 3
+    a = take.actors["A"]
+    assert a.parents is not None and a.parents[0] == -1 and len(a.labels) == 38
+    clip = a.clips[0]
+    assert clip.orientations.shape == (*clip.positions.shape[:2], 4) and clip.rate == 15.0
+    assert np.allclose(np.linalg.norm(clip.orientations, axis=2), 1.0, atol=1e-4)
+    assert clip.t0 == pytest.approx(0.1, abs=1 / 30)
+    assert [c.n_frames for c in take.actors["B"].clips] == [c.n_frames for c in a.clips]
+
+
+def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
+    (tmp_path / "captures.toml").write_text(
+        'version = 1\n[[take]]\nname = "bout"\nfiles = ["spar.c3d"]\nactors = { blue = "B_", red = "A_" }\n'
+        'markerset = "qualisys_animation"\ntime_range = [1.0, 3.5]\n')
+    out = tmp_path / "takes.h5"
+    result = ingest([tmp_path], out)
+    assert result.errors == [] and [t.name for t in result.takes] == ["bout"]
+    (take,) = read_takes(out)
+    assert list(take.actors) == ["blue", "red"]
+    assert take.report["removed"]["time_range"] == 800 - 501  # frames 200..700 kept (1.0 s to 3.5 s)
+    assert take.actors["red"].clips[0].t0 == pytest.approx(1.0)
+    assert take.actors["red"].clips[0].n_frames == 76  # 2.5 s at 30 Hz, both ends included
+
+
+def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:
+    _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
+    (tmp_path / "out").mkdir()
+    result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "cannot write" in result.stderr and "Traceback" not in result.stderr
+    assert list((tmp_path / "out").iterdir()) == []
