@@ -1,0 +1,314 @@
+"""Retargeting: known joint angles from synthetic markers, real captures, BVH bone directions,
+two-actor interpenetration, the takes -> datasets command."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from maaip.data.fk import body_points, forward_kinematics_qpos
+from maaip.data.markersets import load_markerset
+from maaip.data.retarget import RetargetError, RetargetSettings, retarget_take, retarget_takes
+from maaip.data.retarget.contact import penetration
+from maaip.data.retarget.pipeline import actor_targets, bone_direction_errors, target_tree
+from maaip.data.retarget.solve import Pose, Targets, kabsch, point_errors
+from maaip.data.takes import ActorTake, Clip, Take, write_takes
+from maaip.sim.humanoid import BODY_NAMES, joint_ranges
+
+RATE = 30.0
+
+
+# synthetic ground truth ----------------------------------------------------------------------
+def sway_motion(n: int, seed: int = 0, x: float = 0.0, yaw: float = 0.0) -> np.ndarray:
+    """(n, 35) smooth motion: every hinge swings inside its range, the root walks and turns."""
+    rng = np.random.default_rng(seed)
+    lo, hi = joint_ranges().T
+    t = np.arange(n) / RATE
+    mid = lo + (hi - lo) * rng.uniform(0.35, 0.65, 28)
+    amp = (hi - lo) * rng.uniform(0.05, 0.2, 28)
+    q = np.clip(mid + amp * np.sin(2 * np.pi * rng.uniform(0.3, 1.2, 28) * t[:, None] + rng.uniform(0, 6, 28)), lo, hi)
+    q[:, [0, 2, 3, 5]] *= 0.5  # keep the spine and neck near upright
+    qpos = np.zeros((n, 35))
+    qpos[:, 7:] = q
+    heading = yaw + 0.4 * t
+    qpos[:, 0], qpos[:, 1], qpos[:, 2] = x + 0.2 * np.sin(t), 0.1 * t, 1.2
+    qpos[:, 3], qpos[:, 6] = np.cos(heading / 2), np.sin(heading / 2)
+    return qpos
+
+
+def markers_of(qpos: np.ndarray, markerset: str = "qualisys_animation") -> tuple[list[str], np.ndarray]:
+    """Labels and (T, M, 3) marker positions at the set's nominal offsets (FK)."""
+    ms = load_markerset(markerset)
+    body = torch.as_tensor([BODY_NAMES.index(m.body) for m in ms.markers])
+    local = torch.as_tensor(np.array([m.offset for m in ms.markers]))
+    return ms.names(), body_points(forward_kinematics_qpos(qpos), body, local).numpy()
+
+
+def marker_take(name: str, actors: dict[str, np.ndarray], markerset: str = "qualisys_animation") -> Take:
+    out = {}
+    for actor, pos in actors.items():
+        labels = load_markerset(markerset).names()
+        out[actor] = ActorTake([f"{actor}_{n}" for n in labels], markerset, [Clip(pos.astype(np.float32), 0.0, RATE)])
+    return Take(name, [f"{name}.c3d"], ["0" * 64], "c3d", "markers", RATE, RATE, markerset, out)
+
+
+def drop_feet_to_floor(qpos: np.ndarray) -> np.ndarray:
+    """Shift the motion vertically so the soles rest on z = 0: the floor is the level the
+    lowest sole corner reaches in the lowest quarter of frames (these motions never stand flat,
+    so "the floor" is defined as the calibration defines it)."""
+    from maaip.data.retarget.calibrate import POSE_FLOOR_PERCENTILE
+    from maaip.data.retarget.solve import foot_corners
+
+    body, local = foot_corners()
+    z = body_points(forward_kinematics_qpos(qpos), body, local)[..., 2].numpy()
+    out = qpos.copy()
+    out[:, 2] -= np.percentile(z.min(1), POSE_FLOOR_PERCENTILE)
+    return out
+
+
+def hinge_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.abs(a[:, 7:] - b[:, 7:]))
+
+
+# tests: solver -------------------------------------------------------------------------------
+def test_kabsch_recovers_a_rigid_motion() -> None:
+    rng = np.random.default_rng(0)
+    local = rng.normal(0, 0.1, (5, 3))
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.random(4, random_state=1).as_matrix()
+    t = rng.normal(0, 1, (4, 3))
+    world = np.einsum("tij,kj->tki", rot, local) + t[:, None]
+    weight = np.ones((4, 5))
+    weight[2, :2] = 0.0
+    world[2, :2] = np.nan
+    r_fit, t_fit, ok = kabsch(local, world, weight)
+    assert ok.all()
+    np.testing.assert_allclose(r_fit, rot, atol=1e-9)
+    np.testing.assert_allclose(t_fit, t, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_recovers_known_joint_angles_from_clean_markers() -> None:
+    truth = drop_feet_to_floor(sway_motion(90, seed=3))
+    _, pos = markers_of(truth)
+    result = retarget_take(marker_take("sway", {"A": pos}))
+    assert abs(result.scale - 1.0) < 0.02
+    assert abs(result.floor) < 0.01
+    fit = result.actors["A"][0]
+    err = hinge_error_deg(fit.qpos, truth)
+    assert err.mean() <= 5.0, err.mean(0)
+    assert fit.errors["marker_rmse_mm"] <= 10.0
+    assert np.linalg.norm(fit.qpos[:, :3] - truth[:, :3], axis=1).mean() < 0.02
+    assert fit.errors["foot_penetration_mm"] < 10.0
+
+
+def test_missing_markers_have_no_weight_and_noise_stays_bounded() -> None:
+    truth = drop_feet_to_floor(sway_motion(60, seed=5))
+    _, pos = markers_of(truth)
+    rng = np.random.default_rng(0)
+    noisy = pos + rng.normal(0, 0.003, pos.shape)
+    gaps = rng.random(pos.shape[:2]) < 0.1
+    noisy[gaps] = np.nan
+    settings = RetargetSettings(keyframe_step=3)
+    fit = retarget_take(marker_take("noisy", {"A": noisy}), settings).actors["A"][0]
+    assert np.isfinite(fit.qpos).all()
+    assert fit.errors["marker_rmse_mm"] <= 20.0
+    # against the clean truth markers, not only the noisy targets
+    clean = Targets.make(fit.targets.body.numpy(), fit.targets.local.numpy(), pos)
+    rmse = 1000 * np.sqrt(np.nanmean(point_errors(Pose.from_qpos(fit.qpos), clean).numpy() ** 2))
+    assert rmse <= 20.0
+    assert hinge_error_deg(fit.qpos, truth).mean() <= 6.0
+
+
+def test_unknown_markers_and_empty_actors_are_clear_errors() -> None:
+    take = marker_take("bad", {"A": np.full((5, 50, 3), np.nan)})
+    with pytest.raises(RetargetError, match="bad"):
+        retarget_take(take)
+    other = marker_take("odd", {"A": np.zeros((5, 50, 3))})
+    other.actors["A"].labels = [f"X{i}" for i in range(50)]
+    with pytest.raises(RetargetError, match="only 0 labels"):
+        retarget_take(other)
+
+
+# two actors ---------------------------------------------------------------------------------
+def two_fighters(n: int = 45) -> tuple[np.ndarray, np.ndarray]:
+    """Two fighters 0.55 m apart, facing each other, throwing straight arms into each other."""
+    t = np.arange(n) / RATE
+    out = []
+    for x, yaw, phase in ((0.0, 0.0, 0.0), (0.55, np.pi, 1.3)):
+        q = np.zeros((n, 35))
+        q[:, 0], q[:, 2] = x, 0.98
+        q[:, 3], q[:, 6] = np.cos(yaw / 2), np.sin(yaw / 2)
+        reach = 0.5 - 0.5 * np.cos(2 * np.pi * 0.8 * t + phase)  # 0..1
+        for start in (6, 10):  # right and left shoulder: arm raised forward
+            q[:, 7 + start + 1] = -np.radians(95) * reach
+        q[:, 7 + 9] = q[:, 7 + 13] = np.radians(10)
+        out.append(drop_feet_to_floor(q))
+    return out[0], out[1]
+
+
+@pytest.mark.slow
+def test_two_actor_refinement_removes_interpenetration() -> None:
+    qa, qb = two_fighters()
+    assert penetration(qa, qb).max() > 0.04  # the truth itself interpenetrates: the test has teeth
+    _, pa = markers_of(qa)
+    _, pb = markers_of(qb)
+    result = retarget_take(marker_take("spar", {"A": pa, "B": pb}))
+    fa, fb = result.actors["A"][0], result.actors["B"][0]
+    assert penetration(fa.qpos, fb.qpos).max() <= 0.02
+    assert result.info["penetration_before_mm"] > 40.0
+    for f in (fa, fb):
+        assert f.errors["marker_rmse_mm"] < 40.0  # markers partly disagree with a contact-free pose
+
+
+# real captures ------------------------------------------------------------------------------
+def capture_take(path: Path, markerset: str, step: int = 1, stop: int | None = None,
+                 actors: tuple[str, ...] = ()) -> Take:
+    from maaip.data.readers import read_capture
+
+    cap = read_capture(path)
+    pos = cap.positions[:stop:step].astype(np.float32)
+    ori = None if cap.orientations is None else cap.orientations[:stop:step].astype(np.float32)
+    rate = cap.rate / step
+    groups = {a: [i for i, lab in enumerate(cap.labels) if lab.startswith(f"{a}:")] for a in actors} or \
+        {"A": list(range(len(cap.labels)))}
+    kind = "joints" if cap.format == "bvh" else "markers"
+    acts = {a: ActorTake([cap.labels[i] for i in idx], markerset,
+                         [Clip(pos[:, idx], 0.0, rate, None if ori is None else ori[:, idx])], cap.parents)
+            for a, idx in groups.items()}
+    return Take(path.stem, [str(path)], ["0" * 64], cap.format, kind, cap.rate, rate, markerset, acts)
+
+
+@pytest.mark.shared
+def test_real_qualisys_tsv_retargets_within_30mm(shared_data: Path) -> None:
+    take = capture_take(shared_data / "tsv" / "qtm_animation_markerset_44.tsv", "qualisys_animation")
+    fit = retarget_take(take).actors["A"][0]
+    assert len(fit.qpos) == 50
+    assert fit.errors["marker_rmse_mm"] <= 30.0
+    assert fit.errors["foot_penetration_mm"] <= 20.0
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_real_two_actor_c3d_gives_two_plug_in_gait_fits(shared_data: Path) -> None:
+    path = shared_data / "c3d" / "two_actors" / "kinematics_tennis_serve_2players.c3d"
+    take = capture_take(path, "plug_in_gait", step=5, stop=400, actors=("Derrick", "Viktor"))
+    result = retarget_take(take)
+    assert set(result.actors) == {"Derrick", "Viktor"}
+    assert result.info["sources"] == {"Derrick": "plug_in_gait", "Viktor": "plug_in_gait"}
+    roots = {a: fits[0].qpos[:, :3] for a, fits in result.actors.items()}
+    for fits in result.actors.values():
+        assert fits[0].errors["marker_rmse_mm"] <= 30.0
+        assert np.isfinite(fits[0].qpos).all()
+    # two people ~2.9 m apart (times the world scale), each standing on the floor
+    gap = np.linalg.norm(roots["Derrick"][:, :2] - roots["Viktor"][:, :2], axis=1).mean()
+    assert 1.5 < gap < 4.0
+    assert all(0.7 < r[:, 2].mean() < 1.2 for r in roots.values())
+
+
+def bvh_files(root: Path) -> list[Path]:
+    return sorted((root / "bvh").rglob("*.bvh"))
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_bvh_limbs_point_the_same_way_as_the_source(shared_data: Path) -> None:
+    files = bvh_files(shared_data)
+    assert files
+    families = set()
+    for path in files:
+        from maaip.data.readers import read_capture
+
+        step = max(1, int(round(read_capture(path).rate / 30.0)))  # whole take at ~30 Hz, as ingest gives it
+        take = capture_take(path, "", step=step)
+        result = retarget_take(take)
+        actor = take.actors["A"]
+        at = actor_targets(take, "A", actor, RetargetSettings())
+        families.add(at.source)
+        errors = bone_direction_errors(Pose.from_qpos(result.actors["A"][0].qpos),
+                                       actor.clips[0].positions[:, at.columns].astype(float),
+                                       target_tree(at, actor.parents), at.body, at.local)
+        means = {at.names[j]: float(np.nanmean(e)) for j, e in errors.items()}
+        assert len(means) >= 8, (path.name, means)  # knees, ankles, toes, elbows, wrists, head at least
+        assert np.mean(list(means.values())) <= 10.0, (path.name, means)
+        assert max(means.values()) <= 20.0, (path.name, means)
+    assert {"cmu", "bandai_namco"} <= families
+
+
+# takes.h5 -> clips, and the command ---------------------------------------------------------
+@pytest.fixture
+def small_takes(tmp_path: Path) -> Path:
+    qa, qb = two_fighters(20)
+    _, pa = markers_of(qa)
+    _, pb = markers_of(qb)
+    _, ps = markers_of(drop_feet_to_floor(sway_motion(20, seed=1)))
+    path = tmp_path / "takes.h5"
+    single = marker_take("shadow", {"S": ps})
+    single.actors = {"S": ActorTake(load_markerset("qualisys_animation").names(), "qualisys_animation",
+                                    single.actors["S"].clips)}
+    write_takes(path, [single, marker_take("spar", {"A": pa, "B": pb})])
+    return path
+
+
+@pytest.mark.slow
+def test_retarget_takes_splits_single_and_interaction(small_takes: Path) -> None:
+    single, pairs, report = retarget_takes(small_takes, also_single=True, agents=("B", "A"))
+    assert [c.actor for c in single] == ["S", "B", "A"]
+    assert len(pairs) == 1 and (pairs[0][0].actor, pairs[0][1].actor) == ("B", "A")
+    assert pairs[0][0].qpos.shape == (20, 35) and pairs[0][0].qvel.shape == (20, 34)
+    assert {c["take"] for c in report["clips"]} == {"shadow", "spar"}
+    assert all(c["marker_rmse_mm"] < 40 for c in report["clips"])
+    with pytest.raises(RetargetError, match="--agents"):
+        retarget_takes(small_takes, agents=("A", "C"))
+
+
+@pytest.mark.slow
+def test_retarget_command_writes_both_datasets(small_takes: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+    from maaip.data.datasets import read_interaction, read_single
+
+    ds, duo = tmp_path / "ds.h5", tmp_path / "duo.h5"
+    res = CliRunner().invoke(app, ["retarget", str(small_takes), "--single", str(ds), "--interaction", str(duo),
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["single"] == {"clips": 1, "transitions": 19}
+    assert out["interaction"] == {"clips": 1, "transitions": 19}
+    assert {"take", "actor", "frames", "marker_rmse_mm", "max_error_mm", "foot_penetration_mm"} <= set(out["clips"][0])
+    assert len(read_single(ds).clips) == 1
+    assert read_interaction(duo).qpos.shape == (19, 2, 35)
+    bad = CliRunner().invoke(app, ["retarget", str(tmp_path / "missing.h5"), "--json"])
+    assert bad.exit_code == 2 and "missing.h5" in bad.output
+
+
+@pytest.mark.slow
+def test_synth_ingest_retarget_recovers_the_truth(tmp_path: Path) -> None:
+    """maaip synth (clean markers) -> maaip ingest -> retarget: the known joint angles come back."""
+    from maaip.data.ingest import ingest
+    from maaip.data.synth.corruption import CorruptionConfig
+    from maaip.data.synth.take import make_shadow, write_take
+    from maaip.data.takes import read_takes
+
+    quiet = CorruptionConfig(noise_std=0.0, short_gap_rate=0.0, long_gaps_per_actor=0.0, burst_probability=0.0)
+    synth = make_shadow(4.0, seed=2, config=quiet)
+    c3d, _ = write_take(synth, tmp_path)
+    takes_path = tmp_path / "takes.h5"
+    result = ingest([c3d], takes_path)
+    assert not result.errors
+    take = read_takes(takes_path)[0]
+    fits = retarget_take(take).actors
+    (actor, clips), = fits.items()
+    errs = []
+    for clip, fit in zip(take.actors[actor].clips, clips):
+        times = clip.t0 + np.arange(fit.qpos.shape[0]) / clip.rate
+        truth = synth.qpos[0, np.clip(np.round(times * synth.rate).astype(int), 0, synth.n_frames - 1)]
+        errs.append(hinge_error_deg(fit.qpos, truth))
+        assert fit.errors["marker_rmse_mm"] <= 10.0
+    assert np.concatenate(errs).mean() <= 5.0
