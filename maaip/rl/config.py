@@ -1,0 +1,254 @@
+"""Training configuration: typed sections, the ``cpu`` and ``paper`` presets, TOML load/save.
+
+A run's resolved configuration is written as ``config.toml`` in its folder; a TOML file given
+with ``--config`` overrides the preset section by section (unknown keys are refused).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from maaip.errors import MaaipError
+
+CONTROL_TASKS = ("none", "damage-min", "damage-max", "heading")
+DISC_LOSSES = ("gail", "lsgan")
+
+
+class ConfigError(MaaipError):
+    """A configuration file or value is invalid."""
+
+
+@dataclass
+class RunConfig:
+    iterations: int = 1000
+    n_envs: int = 32
+    #: Policy steps per environment per iteration.
+    horizon: int = 32
+    seed: int = 0
+    device: str = "cpu"
+    #: bf16 autocast of the PPO update's policy and value passes (fp32 weights, losses, rollout inference).
+    bf16: bool = False
+    #: torch intra-op threads (0: leave torch's default); physics threads (0: all cores).
+    torch_threads: int = 0
+    physics_threads: int = 0
+    checkpoint_every: int = 50
+    #: Periodic checkpoints kept besides ``last`` (0: keep all).
+    keep_checkpoints: int = 5
+    #: Probability that an episode starts from a paired state of the interaction dataset.
+    rsi_probability: float = 0.5
+    max_episode_steps: int = 300
+
+
+@dataclass
+class PolicyConfig:
+    hidden: list[int] = field(default_factory=lambda: [1024, 1024, 512])
+    #: Fixed std of the Gaussian, in normalised action units (action = scale * u).
+    sigma: float = 0.055
+    lr: float = 2e-5
+
+
+@dataclass
+class ValueConfig:
+    hidden: list[int] = field(default_factory=lambda: [1024, 1024, 512])
+    lr: float = 2e-5
+    #: Running mean/std of the TD(lambda) targets; the network predicts normalised values.
+    normalize: bool = True
+
+
+@dataclass
+class DiscConfig:
+    hidden: list[int] = field(default_factory=lambda: [1024, 1024, 512])
+    loss: str = "gail"
+    lr: float = 1e-5
+    w_gp: float = 5.0
+    logit_reg: float = 0.01
+    weight_decay: float = 1e-4
+    #: Demo samples per discriminator step (the same number of agent samples).
+    minibatch: int = 4096
+    updates_per_iteration: int = 8
+    #: Share of the agent half of a minibatch drawn from the replay buffer (the rest is fresh).
+    replay_fraction: float = 0.5
+    replay_size: int = 200_000
+    replay_keep_probability: float = 0.01
+    reward_scale: float = 2.0
+
+
+@dataclass
+class RewardConfig:
+    control: str = "none"
+    #: Weights with imitation only, and with a control reward (the paper's defaults).
+    w_motion: float = 0.2
+    w_interaction: float = 0.8
+    w_motion_control: float = 0.1
+    w_interaction_control: float = 0.4
+    w_control: float = 0.5
+    #: damage rewards: exp(-w |f|) and 1 - exp(-w |f|), f in newtons.
+    damage_scale: float = 0.005
+    #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
+    heading_speed: float = 1.0
+    heading_error_scale: float = 0.25
+    #: A fighter's target direction is redrawn with probability 1/heading_resample_steps per step.
+    heading_resample_steps: int = 150
+
+
+@dataclass
+class ScheduleConfig:
+    """Iterations at which the interaction and control rewards switch on, and ramp lengths."""
+
+    interaction_start: int = 1000
+    interaction_ramp: int = 500
+    control_start: int = 3000
+    control_ramp: int = 1000
+
+
+@dataclass
+class PPOConfig:
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    epochs: int = 5
+    minibatches: int = 4
+    max_grad_norm: float = 1.0
+    value_coef: float = 2.5
+    bound_coef: float = 10.0
+    #: Soft bound on the normalised action mean u (|u| <= bound).
+    action_bound: float = 1.0
+    #: Adaptive policy learning rate (0: constant): after an iteration whose mean KL exceeds
+    #: 2 x kl_target the rate is divided by 1.5, below kl_target / 2 multiplied by 1.5 (within lr_bounds).
+    kl_target: float = 0.0
+    lr_bounds: list[float] = field(default_factory=lambda: [1e-6, 1e-3])
+
+
+@dataclass
+class TrainConfig:
+    run: RunConfig = field(default_factory=RunConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    value: ValueConfig = field(default_factory=ValueConfig)
+    disc: DiscConfig = field(default_factory=DiscConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def validate(self) -> "TrainConfig":
+        if self.reward.control not in CONTROL_TASKS:
+            raise ConfigError(f"reward.control must be one of {', '.join(CONTROL_TASKS)}, got {self.reward.control!r}")
+        if self.disc.loss not in DISC_LOSSES:
+            raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
+        if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
+            raise ConfigError("run.n_envs and run.horizon must be >= 1 and run.iterations >= 0")
+        if self.ppo.minibatches < 1 or self.ppo.epochs < 1:
+            raise ConfigError("ppo.minibatches and ppo.epochs must be >= 1")
+        if not 0.0 <= self.run.rsi_probability <= 1.0:
+            raise ConfigError("run.rsi_probability must be in [0, 1]")
+        return self
+
+    def weights(self) -> tuple[float, float, float]:
+        """Target (w_motion, w_interaction, w_control) for the configured control task."""
+        r = self.reward
+        if r.control == "none":
+            return r.w_motion, r.w_interaction, 0.0
+        return r.w_motion_control, r.w_interaction_control, r.w_control
+
+
+def paper_preset() -> TrainConfig:
+    """The paper's networks and AMP-family defaults (2048 envs x 2 fighters); meant for a GPU."""
+    return TrainConfig(run=RunConfig(n_envs=2048, horizon=32, iterations=30_000, checkpoint_every=500)).validate()
+
+
+def cpu_preset() -> TrainConfig:
+    """Small networks and batches that learn visibly within minutes on 2 CPU cores."""
+    return TrainConfig(
+        # One torch thread: torch's OpenMP workers and MuJoCo's physics threads fight over 2 cores
+        # (measured: 7x slower iterations with 2 + 2 threads).
+        run=RunConfig(n_envs=32, horizon=32, iterations=300, checkpoint_every=25, torch_threads=1),
+        policy=PolicyConfig(hidden=[256, 128], sigma=0.055, lr=3e-4),
+        value=ValueConfig(hidden=[256, 128], lr=3e-4),
+        # Replay sized to the smaller batches: ~2k agent transitions per iteration, refreshed in ~50 iterations.
+        disc=DiscConfig(hidden=[256, 128], lr=2e-5, minibatch=512, updates_per_iteration=4, replay_size=10_000,
+                        replay_keep_probability=0.1),
+        schedule=ScheduleConfig(interaction_start=10, interaction_ramp=20, control_start=60, control_ramp=40),
+        ppo=PPOConfig(epochs=4, minibatches=4, kl_target=0.02),
+    ).validate()
+
+
+PRESETS = {"cpu": cpu_preset, "paper": paper_preset}
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r} (choose {', '.join(PRESETS)})")
+    return PRESETS[name]()
+
+
+def to_dict(config: TrainConfig) -> dict[str, dict[str, Any]]:
+    return asdict(config)
+
+
+def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str = "config") -> TrainConfig:
+    """Override ``base`` (default: TrainConfig()) with the sections of ``data``."""
+    config = base if base is not None else TrainConfig()
+    updates = {}
+    known = {f.name: f for f in fields(config)}
+    for section, values in data.items():
+        if section not in known:
+            raise ConfigError(f"{source}: unknown section [{section}]")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table")
+        current = getattr(config, section)
+        allowed = {f.name: f for f in fields(current)}
+        for key, value in values.items():
+            if key not in allowed:
+                raise ConfigError(f"{source}: unknown key {section}.{key}")
+            expected = type(getattr(current, key))
+            if expected is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+                raise ConfigError(f"{source}: {section}.{key} must be {expected.__name__}, got {value!r}")
+        updates[section] = replace(current, **values)
+    try:
+        return replace(config, **updates).validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_toml(path: Path | str, base: TrainConfig | None = None) -> TrainConfig:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML ({exc})") from None
+    return from_dict(data, base, source=str(path))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dumps_toml(config: TrainConfig) -> str:
+    lines = []
+    for section, values in to_dict(config).items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in values.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def save_toml(path: Path | str, config: TrainConfig) -> None:
+    from maaip.data.takes import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text(dumps_toml(config))
+

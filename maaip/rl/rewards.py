@@ -1,0 +1,66 @@
+"""Control rewards (the paper's "damage" and "target heading" tasks), in numpy.
+
+damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the opponent
+    applies to the fighter's head, torso and pelvis in this step.
+damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
+heading: the paper's formula exp(-w (d* . v)) is garbled (it would reward moving *against*
+    d*); we use the AMP heading reward form instead, with target speed v*:
+        r = exp(-k * max(0, v* - d* . v_xy)^2),
+    d* the fighter's unit target direction on the floor (world frame), v_xy its pelvis velocity.
+    Moving along d* at v* or faster gives 1. The policy sees d* in its heading frame
+    (``heading_in_local_frame``); targets are redrawn uniformly at episode starts and with
+    probability 1 / resample_steps at every step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def damage_min_reward(received: np.ndarray, scale: float) -> np.ndarray:
+    return np.exp(-scale * np.abs(received))
+
+
+def damage_max_reward(dealt: np.ndarray, scale: float) -> np.ndarray:
+    return 1.0 - np.exp(-scale * np.abs(dealt))
+
+
+def heading_reward(target_dir: np.ndarray, root_linvel: np.ndarray, speed: float, error_scale: float) -> np.ndarray:
+    """target_dir (..., 2) unit world directions, root_linvel (..., 3) m/s -> (...) reward."""
+    along = (target_dir * root_linvel[..., :2]).sum(-1)
+    err = np.maximum(speed - along, 0.0)
+    return np.exp(-error_scale * err * err)
+
+
+def root_yaw(root_quat: np.ndarray) -> np.ndarray:
+    """Yaw of the pelvis x axis on the floor, from (..., 4) quaternions (w, x, y, z)."""
+    w, x, y, z = (root_quat[..., k] for k in range(4))
+    return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+def heading_in_local_frame(target_dir: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """World unit directions (..., 2) expressed in the fighter's heading frame: R(-yaw) d."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    dx, dy = target_dir[..., 0], target_dir[..., 1]
+    return np.stack([c * dx + s * dy, c * dy - s * dx], axis=-1)
+
+
+class HeadingTargets:
+    """Per-fighter target directions (n, F, 2), redrawn at resets and at random times."""
+
+    def __init__(self, n_envs: int, n_fighters: int, resample_steps: int, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.resample_steps = max(1, resample_steps)
+        self.directions = np.zeros((n_envs, n_fighters, 2))
+        self.redraw(np.ones((n_envs, n_fighters), dtype=bool))
+
+    def redraw(self, mask: np.ndarray) -> None:
+        angles = self.rng.uniform(-np.pi, np.pi, size=mask.shape)
+        fresh = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+        self.directions = np.where(mask[..., None], fresh, self.directions)
+
+    def step(self, done: np.ndarray) -> None:
+        """After an env step: redraw for finished episodes and at random times."""
+        mask = self.rng.random(self.directions.shape[:2]) < 1.0 / self.resample_steps
+        mask |= done[:, None]
+        self.redraw(mask)

@@ -1,0 +1,149 @@
+"""Control rewards, reward schedule, GAE, normaliser, replay buffer and configuration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from maaip.rl.config import ConfigError, cpu_preset, dumps_toml, from_dict, load_toml, paper_preset
+from maaip.rl.mappo import bound_loss, gae
+from maaip.rl.networks import GaussianPolicy
+from maaip.rl.normalizer import RunningNormalizer
+from maaip.rl.replay import ReplayBuffer
+from maaip.rl.rewards import (HeadingTargets, damage_max_reward, damage_min_reward, heading_in_local_frame,
+                              heading_reward, root_yaw)
+from maaip.rl.schedule import RewardSchedule, ramp_factor
+
+
+def test_damage_rewards() -> None:
+    f = np.array([0.0, 100.0, -200.0])
+    assert damage_min_reward(f, 0.01).tolist() == pytest.approx([1.0, math.exp(-1), math.exp(-2)])
+    assert damage_max_reward(f, 0.01).tolist() == pytest.approx([0.0, 1 - math.exp(-1), 1 - math.exp(-2)])
+
+
+def test_heading_reward_and_frames() -> None:
+    d = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    v = np.array([[1.5, 0.0, 0.3], [0.5, 2.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 0.0]])
+    r = heading_reward(d, v, speed=1.0, error_scale=0.25)
+    assert r.tolist() == pytest.approx([1.0, math.exp(-0.25 * 0.25), math.exp(-0.25 * 4), math.exp(-0.25)])
+    yaw = np.array([0.0, np.pi / 2, np.pi])
+    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=-1)
+    got = root_yaw(quat)
+    assert np.cos(got) == pytest.approx(np.cos(yaw), abs=1e-9) and np.sin(got) == pytest.approx(np.sin(yaw), abs=1e-9)
+    # World +x seen by a fighter facing +y is on its right (-y in its frame).
+    local = heading_in_local_frame(np.array([[1.0, 0.0]] * 3), yaw)
+    assert local == pytest.approx(np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, 0.0]]), abs=1e-9)
+
+
+def test_heading_targets_redraw_on_done() -> None:
+    t = HeadingTargets(64, 2, resample_steps=10**9, rng=np.random.default_rng(0))
+    assert np.linalg.norm(t.directions, axis=-1) == pytest.approx(np.ones((64, 2)))
+    before = t.directions.copy()
+    done = np.zeros(64, dtype=bool)
+    done[:5] = True
+    t.step(done)
+    assert not np.allclose(t.directions[:5], before[:5]) and np.array_equal(t.directions[5:], before[5:])
+
+
+def test_schedule() -> None:
+    assert [ramp_factor(i, 10, 4) for i in (0, 9, 10, 11, 13, 50)] == [0, 0, 0.25, 0.5, 1.0, 1.0]
+    assert ramp_factor(5, 5, 0) == 1.0
+    s = RewardSchedule(0.1, 0.4, 0.5, interaction_start=10, interaction_ramp=10, control_start=30, control_ramp=5)
+    assert s.weights(0) == (0.1, 0.0, 0.0)
+    assert s.weights(14) == pytest.approx((0.1, 0.2, 0.0))
+    assert s.weights(31) == pytest.approx((0.1, 0.4, 0.2))
+    assert s.weights(1000) == pytest.approx((0.1, 0.4, 0.5))
+    c = cpu_preset()
+    assert c.weights() == (0.2, 0.8, 0.0)
+    assert replace(c, reward=replace(c.reward, control="heading")).weights() == (0.1, 0.4, 0.5)
+
+
+def test_gae_by_hand() -> None:
+    gamma, lam = 0.9, 0.5
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [1.0], [1.5]])
+    # Episode ends (fall) after step 1: no bootstrap there; step 2 bootstraps with 2.0.
+    next_v = torch.tensor([[1.0], [0.0], [2.0]])
+    done = torch.tensor([[False], [True], [False]])
+    adv, ret = gae(r, v, next_v, done, gamma, lam)
+    d2 = 3 + 0.9 * 2.0 - 1.5
+    d1 = 2 + 0 - 1.0
+    d0 = 1 + 0.9 * 1.0 - 0.5
+    assert adv.squeeze().tolist() == pytest.approx([d0 + gamma * lam * d1, d1, d2])
+    assert ret.squeeze().tolist() == pytest.approx((adv + v).squeeze().tolist())
+
+
+def test_normalizer_matches_numpy_over_batches() -> None:
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, 2.0, size=(1000, 5))
+    n = RunningNormalizer(5)
+    for chunk in np.array_split(data, 7):
+        n.update(torch.from_numpy(chunk))
+    assert n.mean.numpy() == pytest.approx(data.mean(0))
+    assert n.var.numpy() == pytest.approx(data.var(0))
+    y = n(torch.from_numpy(data).float())
+    assert y.mean(0).numpy() == pytest.approx(np.zeros(5), abs=1e-4)
+    assert float(n(torch.full((1, 5), 1e6)).max()) == 5.0  # clipped
+    restored = RunningNormalizer(5)
+    restored.load_state_dict(n.state_dict())
+    assert torch.equal(restored.mean, n.mean)
+
+
+def test_replay_fills_then_keeps_a_few() -> None:
+    g = torch.Generator().manual_seed(0)
+    buf = ReplayBuffer(100, 3, keep_probability=0.1, device="cpu")
+    buf.insert(torch.zeros(60, 3), g)
+    assert len(buf) == 60
+    buf.insert(torch.ones(1000, 3), g)
+    assert len(buf) == 100
+    ones = int((buf.data[:, 0] == 1).sum())
+    assert 40 <= ones <= 100
+    zeros_left = int((buf.data[:, 0] == 0).sum())
+    assert zeros_left > 0  # only ~10 % of the 960 overflow samples replaced something
+    assert buf.sample(7, g).shape == (7, 3)
+    other = ReplayBuffer(100, 3, 0.1)
+    other.load_state_dict(buf.state_dict())
+    assert torch.equal(other.data, buf.data) and len(other) == 100
+
+
+def test_policy_log_prob_and_bound_loss() -> None:
+    torch.manual_seed(0)
+    p = GaussianPolicy(6, [8], 3, sigma=0.5, action_scale=torch.tensor([1.0, 2.0, 3.0]))
+    mu = torch.zeros(4, 3)
+    u = torch.tensor([[0.5, 0.0, -0.5]] * 4)
+    expected = sum(-0.5 * (x / 0.5) ** 2 - math.log(0.5) - 0.5 * math.log(2 * math.pi) for x in (0.5, 0.0, -0.5))
+    assert p.log_prob(mu, u)[0].item() == pytest.approx(expected)
+    assert p.to_action(torch.ones(3)).tolist() == [1.0, 2.0, 3.0]
+    assert bound_loss(torch.tensor([[1.5, -3.0, 0.2]]), 1.0).item() == pytest.approx(0.25 + 4.0)
+    mean = p.mean(torch.zeros(2, 6), torch.tensor([0, 1]))
+    assert not torch.equal(mean[0], mean[1])  # the one-hot id changes the output
+
+
+def test_config_toml_round_trip_and_errors(tmp_path) -> None:
+    c = replace(paper_preset(), reward=replace(paper_preset().reward, control="damage-min"))
+    path = tmp_path / "c.toml"
+    path.write_text(dumps_toml(c))
+    assert load_toml(path) == c
+    assert paper_preset().policy.hidden == [1024, 1024, 512] and paper_preset().run.n_envs == 2048
+    with pytest.raises(ConfigError, match="unknown key run.nenvs"):
+        from_dict({"run": {"nenvs": 3}})
+    with pytest.raises(ConfigError, match="reward.control"):
+        from_dict({"reward": {"control": "dance"}})
+    with pytest.raises(ConfigError, match="must be int"):
+        from_dict({"run": {"n_envs": "many"}})
+    (tmp_path / "bad.toml").write_text("[run\n")
+    with pytest.raises(ConfigError, match="bad.toml: invalid TOML"):
+        load_toml(tmp_path / "bad.toml")
+
+
+def test_rl_package_imports_without_mujoco() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, maaip.rl.trainer, maaip.rl.inference, maaip.rl.launch; "
+            "sys.exit(1 if 'mujoco' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

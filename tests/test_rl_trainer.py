@@ -1,0 +1,168 @@
+"""The trainer end to end on tiny datasets: outputs of a run, exact resume, the CLI."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from maaip.cli import app
+from maaip.rl.config import cpu_preset, dumps_toml, load_toml
+from maaip.rl.demos import load_demonstrations
+from maaip.rl.inference import load_policy
+from maaip.rl.logging import CSV_COLUMNS, read_metrics
+from maaip.rl.trainer import Trainer, resolve_resume
+from test_rl_data import make_datasets
+
+
+def tiny_config(iterations: int = 3, **run):
+    c = cpu_preset()
+    return replace(
+        c,
+        run=replace(c.run, n_envs=8, horizon=8, iterations=iterations, checkpoint_every=2, torch_threads=1,
+                    physics_threads=1, **run),
+        policy=replace(c.policy, hidden=[32, 32]), value=replace(c.value, hidden=[32, 32]),
+        disc=replace(c.disc, hidden=[32, 32], minibatch=64, updates_per_iteration=2, replay_size=500),
+        schedule=replace(c.schedule, interaction_start=1, interaction_ramp=2, control_start=2, control_ramp=1),
+        ppo=replace(c.ppo, epochs=2, minibatches=2),
+    ).validate()
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory) -> tuple[Path, Path]:
+    return make_datasets(tmp_path_factory.mktemp("data"))
+
+
+def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
+    ds, duo = datasets
+    config_path = tmp_path / "tiny.toml"
+    config_path.write_text(dumps_toml(tiny_config(iterations=3)))
+    run_dir = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), "--config",
+                                      str(config_path), "--control", "damage-max", "--out", str(run_dir)])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("steps/s") == 3 and "3 iterations (done)" in result.output
+
+    rows = read_metrics(run_dir)
+    assert [int(r["iteration"]) for r in rows] == [0, 1, 2]
+    assert list(rows[0]) == list(CSV_COLUMNS)
+    for r in rows:
+        for key in ("reward_motion", "reward_interaction", "reward_control", "dm_acc_demo", "di1_acc_agent",
+                    "dm_grad_penalty", "value_loss", "kl", "clip_frac", "steps_per_s", "time_ppo"):
+            assert np.isfinite(r[key]), key
+        assert r["agent_steps"] == (r["iteration"] + 1) * 8 * 8 * 2
+    # The schedule: interaction reward switched on at iteration 1 (ramp 2), control at 2.
+    assert [r["w_interaction"] for r in rows] == pytest.approx([0.0, 0.2, 0.4])
+    assert [r["w_control"] for r in rows] == pytest.approx([0.0, 0.0, 0.5])
+    assert list((run_dir / "tb").glob("events.out.tfevents.*"))
+    assert (run_dir / "checkpoints" / "last.pt").is_file() and (run_dir / "checkpoints" / "iter_000002.pt").is_file()
+    saved = load_toml(run_dir / "config.toml")
+    assert saved.reward.control == "damage-max" and saved.policy.hidden == [32, 32]
+
+    policy = load_policy(run_dir)
+    assert policy.iteration == 3 and policy.mlp[0].in_features == 274 + 2
+    obs = np.random.default_rng(0).normal(size=(5, 2, 274)).astype(np.float32)
+    a = policy.act(obs, np.array([[0, 1]] * 5), deterministic=True)
+    assert a.shape == (5, 2, 28) and np.isfinite(a).all()
+    assert np.array_equal(a, policy.act(obs, None, deterministic=True))
+    assert not np.array_equal(a, policy.act(obs, None, deterministic=False, generator=torch.Generator().manual_seed(0)))
+    assert policy.normalizer.count > 0
+
+    # --resume continues the same run folder from its datasets and config, up to the new total.
+    again = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), "--out", str(run_dir)])
+    assert again.exit_code == 2 and "already holds a run" in again.output
+    resumed = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "4"])
+    assert resumed.exit_code == 0, resumed.output
+    assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2, 3]
+    assert load_policy(run_dir).iteration == 4
+
+
+def _params(trainer: Trainer) -> list[torch.Tensor]:
+    modules = [trainer.policy, trainer.value, *trainer.discs, trainer.obs_normalizer, trainer.value_normalizer]
+    return [t.detach().clone() for m in modules for t in m.state_dict().values()]
+
+
+def test_resume_continues_exactly(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(*[datasets[0]], [datasets[1]])
+    straight = Trainer(tiny_config(iterations=4), demos, tmp_path / "a")
+    straight.train()
+    first = Trainer(tiny_config(iterations=2), demos, tmp_path / "b")
+    first.train()
+    config, state = resolve_resume(tmp_path / "b")
+    resumed = Trainer(replace(config, run=replace(config.run, iterations=4)), demos, tmp_path / "b", resume_state=state)
+    assert resumed.iteration == 2
+    resumed.train()
+    for x, y in zip(_params(straight), _params(resumed)):
+        assert torch.equal(x, y)
+    assert len(resumed.replays[1]) == len(straight.replays[1])
+    assert [r["iteration"] for r in read_metrics(tmp_path / "b")] == [0, 1, 2, 3]
+    # The runs really trained: parameters moved away from their start.
+    fresh = Trainer(tiny_config(iterations=0), demos, tmp_path / "c")
+    assert not torch.equal(fresh.policy.net[0].weight, straight.policy.net[0].weight)
+    assert not torch.equal(fresh.discs[0].net[0].weight, straight.discs[0].net[0].weight)
+
+
+def test_cli_refuses_a_stale_dataset(datasets, tmp_path: Path) -> None:
+    ds, duo = datasets
+    stale = tmp_path / "stale.h5"
+    stale.write_bytes(ds.read_bytes())
+    with h5py.File(stale, "r+") as h5:
+        h5.attrs["obs_spec_hash"] = "ffffffffffffffff"
+    result = CliRunner().invoke(app, ["train", "--single", str(stale), "--interaction", str(duo),
+                                      "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2
+    assert "error:" in result.output and "stale.h5" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "run").exists()
+
+
+def test_sigterm_saves_a_checkpoint_and_stops(datasets, tmp_path: Path) -> None:
+    import os
+    import signal
+
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    trainer = Trainer(tiny_config(iterations=50), demos, tmp_path / "run",
+                      progress=lambda m: os.kill(os.getpid(), signal.SIGTERM) if m["iteration"] == 0 else None)
+    summary = trainer.train()
+    assert summary.interrupted and summary.iterations == 1
+    _, state = resolve_resume(tmp_path / "run")
+    assert state["iteration"] == 1
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
+
+
+def test_nan_guard_skips_updates_and_goes_on(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    trainer = Trainer(tiny_config(iterations=2), demos, tmp_path / "run")
+    with torch.no_grad():
+        trainer.discs[0].net[0].weight[0, 0] = float("nan")  # motion rewards and D^M loss become NaN
+    before = trainer.policy.net[0].weight.clone()
+    summary = trainer.train()
+    assert summary.iterations == 2
+    rows = read_metrics(tmp_path / "run")
+    assert rows[-1]["nan_skips"] >= 2 * (2 * 2 + 2)  # every PPO minibatch and D^M step of both iterations
+    assert torch.equal(trainer.policy.net[0].weight, before)  # no NaN update reached the policy
+    assert torch.isfinite(trainer.discs[1].net[0].weight).all()  # the other priors kept training
+
+
+def test_heading_task_with_lsgan_and_bf16(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    c = tiny_config(iterations=2, bf16=True)
+    c = replace(c, reward=replace(c.reward, control="heading", heading_resample_steps=4),
+                disc=replace(c.disc, loss="lsgan"), schedule=replace(c.schedule, control_start=0, control_ramp=0))
+    trainer = Trainer(c, demos, tmp_path / "run")
+    start_dirs = trainer.targets.directions.copy()
+    trainer.train()
+    rows = read_metrics(tmp_path / "run")
+    assert all(0.0 <= r["reward_control"] <= 1.0 for r in rows)
+    assert all(0.0 <= r["reward_motion"] <= 2.0 for r in rows)  # LSGAN rewards are bounded by the scale
+    assert not np.allclose(trainer.targets.directions, start_dirs)  # targets were redrawn
+    policy = load_policy(tmp_path / "run")
+    assert policy.heading and policy.mlp[0].in_features == 274 + 2 + 2
+    obs = np.zeros((3, 2, 274), dtype=np.float32)
+    with pytest.raises(ValueError, match="heading"):
+        policy.act(obs)
+    assert policy.act(obs, heading=np.tile([1.0, 0.0], (3, 2, 1))).shape == (3, 2, 28)
