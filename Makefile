@@ -19,11 +19,26 @@ $(STAMP): pyproject.toml
 test: setup
 	$(BIN)/python -m pytest -q
 
+# The whole pipeline on the bundled sample (raw_mocap/, made by `maaip synth`); outputs in demo/,
+# rewritten on every run. About 10 minutes on 2 cores.
+DEMO := demo
+DEMO_ITERATIONS ?= 120
 demo: setup
-	$(BIN)/maaip simulate --envs 4 --seconds 5
+	rm -rf $(DEMO)/run
+	$(BIN)/maaip ingest raw_mocap -o $(DEMO)/takes.h5
+	$(BIN)/maaip retarget $(DEMO)/takes.h5 --single $(DEMO)/ds.h5 --interaction $(DEMO)/duo.h5 --also-single
+	$(BIN)/maaip train --single $(DEMO)/ds.h5 --interaction $(DEMO)/duo.h5 --preset cpu --out $(DEMO)/run \
+		--iterations $(DEMO_ITERATIONS)
+	$(BIN)/maaip report damage $(DEMO)/run --episodes 8 --length 300 --out $(DEMO)/reports
+	$(BIN)/maaip render $(DEMO)/run -o $(DEMO)/bout.mp4 --frames 300
+	$(BIN)/maaip report curves $(DEMO)/run -o $(DEMO)/curves.png
+	@echo "demo outputs: $(DEMO)/takes.h5 $(DEMO)/ds.h5 $(DEMO)/duo.h5 $(DEMO)/run/ $(DEMO)/reports/damage.md $(DEMO)/bout.mp4 $(DEMO)/curves.png"
 
 bench: setup
 	$(BIN)/python bench/sim.py
+	$(BIN)/python bench/ingest.py
+	$(BIN)/python bench/retarget.py
+	$(BIN)/python bench/train.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

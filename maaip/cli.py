@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
@@ -64,6 +65,362 @@ def simulate(
         f"{summary.steps_per_s:,.0f} scene policy steps/s ({summary.physics_steps_per_s:,.0f} physics steps/s), "
         f"{summary.episodes} episodes ended, {summary.blowups} blow-ups"
     )
+
+
+@app.command()
+def inspect(
+    file: Annotated[str, typer.Argument(help="A takes.h5, ds.h5 or duo.h5 written by maaip.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Describe and validate a maaip file: kind, schema, observation spec, clips, fit errors."""
+    from maaip.data.inspect import inspect_file
+
+    try:
+        summary = inspect_file(file)
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    table = Table(title=f"{summary['file']} ({summary['kind']})", show_header=False)
+    for key, value in summary.items():
+        if key not in ("file", "kind"):
+            table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
+    console.print(table)
+
+
+@app.command()
+def ingest(
+    paths: Annotated[list[str], typer.Argument(help="Capture files or folders (.c3d, .tsv, .bvh; captures.toml).")],
+    output: Annotated[str, typer.Option("-o", "--output", help="takes.h5 to write.")] = "takes.h5",
+    markerset: Annotated[Optional[str], typer.Option(help="Marker set name or TOML file (default: detect).")] = None,
+    rate: Annotated[float, typer.Option(help="Output rate (Hz).")] = 30.0,
+    max_gap_ms: Annotated[float, typer.Option(help="Longest gap filled (ms); longer gaps split clips.")] = 50.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Read captures, split actors, drop contact-loss frames, fill short gaps, resample, write takes.h5."""
+    from dataclasses import replace
+
+    from rich.progress import Progress
+
+    from maaip.data.cleaning import CleaningConfig
+    from maaip.data.ingest import IngestConfig, ingest as run_ingest
+
+    config = IngestConfig(rate_out=rate, markerset=markerset,
+                          cleaning=replace(CleaningConfig(), max_gap_s=max_gap_ms / 1000.0))
+    tables: list[Table] = []
+    with Progress(console=err_console, transient=True, disable=as_json) as progress:
+        task = progress.add_task("ingest", total=None)
+
+        def on_start(index: int, total: int, name: str) -> None:
+            progress.update(task, total=total, completed=index, description=f"ingest {name}")
+
+        def on_done(summary, error) -> None:
+            progress.advance(task)
+            if error is not None:
+                err_console.print(f"[bold red]error:[/] {error['error']}", highlight=False, soft_wrap=True)
+            elif not as_json:
+                table = Table(title=f"{summary.name} ({summary.format}, {summary.source})")
+                for column in ("actors", "frames in", "frames out", "clips", "removed (frames)"):
+                    table.add_column(column)
+                removed = ", ".join(f"{k} {v}" for k, v in summary.removed.items() if v) or "none"
+                table.add_row(", ".join(summary.actors), f"{summary.frames_in} @ {summary.rate_in:g} Hz",
+                              f"{summary.frames_out} @ {summary.rate_out:g} Hz", str(summary.clips), removed)
+                tables.append(table)
+
+        try:
+            result = run_ingest(paths, output, config, on_start, on_done)
+        except MaaipError as exc:
+            progress.stop()
+            fail(str(exc))
+    for table in tables:  # after the progress bar (on stderr) is gone
+        console.print(table)
+    if as_json:
+        typer.echo(json.dumps(result.to_dict()))
+    elif result.output is not None:
+        console.print(f"wrote {len(result.takes)} takes to {result.output}", soft_wrap=True)
+    if result.errors:
+        if result.output is None and not as_json:
+            err_console.print("error: no input could be read; nothing written", highlight=False)
+        raise typer.Exit(2)
+
+
+@app.command()
+def retarget(
+    takes: Annotated[str, typer.Argument(help="takes.h5 written by maaip ingest.")],
+    single: Annotated[str, typer.Option("--single", help="Single-actor dataset to write.")] = "ds.h5",
+    interaction: Annotated[str, typer.Option("--interaction", help="Two-actor interaction dataset to write.")] = "duo.h5",
+    also_single: Annotated[bool, typer.Option("--also-single", help="Add each actor of two-actor takes to the single-actor set.")] = False,
+    agents: Annotated[Optional[str], typer.Option("--agents", help="Actors of fighter 0 and 1, e.g. A,B.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Fit the simulation humanoid to every actor of every take; write the HDF5 training datasets."""
+    from rich.progress import Progress
+
+    from maaip.data.datasets import build_interaction, build_single, write_interaction, write_single
+    from maaip.data.retarget import retarget_takes
+
+    pair = None
+    if agents is not None:
+        names = [a.strip() for a in agents.split(",")]
+        if len(names) != 2 or not all(names) or names[0] == names[1]:
+            fail(f"--agents {agents!r}: give two different actor names, e.g. A,B")
+        pair = (names[0], names[1])
+    try:
+        with Progress(console=err_console, transient=True, disable=as_json) as progress:
+            task = progress.add_task("retarget", total=None)
+
+            def on_progress(done: int, total: int, label: str) -> None:
+                progress.update(task, total=total, completed=done, description=f"retarget {label}")
+
+            clips, pairs, report = retarget_takes(takes, also_single=also_single, agents=pair, progress=on_progress)
+        attrs = {"sources": report["sources"], "settings": report["settings"]}
+        summary = {"clips": report["clips"], "single": {"clips": 0, "transitions": 0},
+                   "interaction": {"clips": 0, "transitions": 0}}
+        if clips:
+            ds = build_single(clips, attrs)
+            write_single(single, ds)
+            summary["single"] = {"clips": len(ds.clips), "transitions": ds.n_transitions}
+        if pairs:
+            duo = build_interaction(pairs, attrs)
+            write_interaction(interaction, duo)
+            summary["interaction"] = {"clips": len(duo.pairs), "transitions": duo.n_transitions}
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    table = Table(title=f"retarget: {takes}")
+    for column in ("take", "actor", "clip", "frames", "RMSE (mm)", "max (mm)", "foot pen. (mm)"):
+        table.add_column(column)
+    for c in report["clips"]:
+        table.add_row(c["take"], c["actor"], str(c["clip"]), str(c["frames"]), f"{c['marker_rmse_mm']:.1f}",
+                      f"{c['max_error_mm']:.1f}", f"{c['foot_penetration_mm']:.1f}")
+    console.print(table)
+    for key, path in (("single", single), ("interaction", interaction)):
+        if summary[key]["clips"]:
+            console.print(f"wrote {summary[key]['clips']} clips, {summary[key]['transitions']} transitions to {path}")
+
+
+@app.command()
+def synth(
+    output: Annotated[str, typer.Option("-o", "--output", help="Folder for the .c3d files and their truth.")],
+    seconds: Annotated[float, typer.Option(help="Length of the two-fighter sparring take (s, >= 6).")] = 20.0,
+    shadow_seconds: Annotated[float, typer.Option(help="Length of the shadow-boxing take (s, >= 4).")] = 10.0,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Write synthetic Qualisys captures (sparring + shadow boxing, 200 Hz C3D) with ground truth."""
+    from maaip.data.synth import synthesize
+
+    try:
+        takes = synthesize(output, seconds, shadow_seconds, seed)
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps({"takes": takes}))
+        return
+    table = Table(title=f"synthetic captures (seed {seed})")
+    for column in ("take", "actors x markers", "frames", "corrupted samples", "landed punches"):
+        table.add_column(column)
+    for take in takes:
+        corrupted = "\n".join(f"{k} {v}" for k, v in take["corrupted"].items() if v) or "none"
+        table.add_row(take["name"], f"{take['actors']} x {take['markers'] // take['actors']}",
+                      f"{take['frames']} @ {take['rate']:g} Hz", corrupted,
+                      f"{take['punches_landed']} of {take['punches']}")
+    console.print(table)
+    for take in takes:
+        console.print(f"wrote {take['c3d']} and {take['truth']} ({take['bytes'] / 1e6:.1f} MB)", highlight=False)
+
+
+@app.command()
+def train(
+    single: Annotated[Optional[str], typer.Option(help="Single-actor dataset ds.h5 (motion prior).")] = None,
+    interaction: Annotated[Optional[str], typer.Option(help="Interaction dataset duo.h5 (both fighters).")] = None,
+    interaction_0: Annotated[Optional[str], typer.Option("--interaction-0", help="Interaction dataset of fighter 0.")] = None,
+    interaction_1: Annotated[Optional[str], typer.Option("--interaction-1", help="Interaction dataset of fighter 1.")] = None,
+    config: Annotated[Optional[str], typer.Option(help="TOML file overriding the preset.")] = None,
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    control: Annotated[Optional[str], typer.Option(help="none, damage-min, damage-max or heading.")] = None,
+    out: Annotated[Optional[str], typer.Option(help="Run folder (default runs/DATE-TIME).")] = None,
+    resume: Annotated[Optional[str], typer.Option(help="Run folder to continue from its last checkpoint.")] = None,
+    device: Annotated[Optional[str], typer.Option(help="cpu or cuda.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Random seed.")] = None,
+    iterations: Annotated[Optional[int], typer.Option(help="Total iterations (a resumed run continues up to it).")] = None,
+    disc_loss: Annotated[Optional[str], typer.Option("--disc-loss", help="gail or lsgan.")] = None,
+    envs: Annotated[Optional[int], typer.Option(help="Environments per process.")] = None,
+    bf16: Annotated[Optional[bool], typer.Option("--bf16/--no-bf16", help="bf16 autocast of policy/value passes.")] = None,
+) -> None:
+    """Train the two fighters: motion prior + per-fighter interaction priors + MAPPO (MAAIP)."""
+    from maaip.rl.launch import TrainOptions, format_progress, run_training
+
+    opts = TrainOptions(single=single, interaction=interaction, interaction_0=interaction_0,
+                        interaction_1=interaction_1, config=config, preset=preset, control=control, out=out,
+                        resume=resume, device=device, seed=seed, iterations=iterations, disc_loss=disc_loss,
+                        envs=envs, bf16=bf16)
+    try:
+        summary = run_training(opts, progress=lambda m: console.print(format_progress(m), highlight=False, soft_wrap=True))
+    except MaaipError as exc:
+        fail(str(exc))
+    if not summary.is_main:
+        return
+    state = "interrupted, checkpoint saved" if summary.interrupted else "done"
+    console.print(f"{summary.run_dir}: {summary.iterations} iterations ({state})", highlight=False, soft_wrap=True)
+
+
+@app.command()
+def render(
+    source: Annotated[str, typer.Argument(help="A ds.h5 / duo.h5 dataset, or a trained RUN folder (a seeded bout of its policy).")],
+    output: Annotated[str, typer.Option("-o", "--output", help="bout.mp4, or a folder (no suffix) for PNG frames.")],
+    clip: Annotated[Optional[str], typer.Option(help="Clip name or index (duo.h5: either fighter's clip or the pair's prefix).")] = None,
+    fps: Annotated[Optional[float], typer.Option(help="Frames per second (default: the clip's rate); playback stays real-time.")] = None,
+    width: Annotated[int, typer.Option(help="Frame width (even).")] = 640,
+    height: Annotated[int, typer.Option(help="Frame height (even).")] = 480,
+    frames: Annotated[Optional[int], typer.Option(help="Render at most this many frames.")] = None,
+    shadows: Annotated[bool, typer.Option(help="Cast shadows (about 3x slower with software OpenGL).")] = False,
+) -> None:
+    """Render a dataset clip or pair, or a bout of a trained run's policy, headlessly (mp4 or PNG frames)."""
+    from maaip.eval.render import render_source
+
+    try:
+        summary = render_source(source, output, clip=clip, fps=fps, width=width, height=height, max_frames=frames,
+                                shadows=shadows)
+    except MaaipError as exc:
+        fail(str(exc))
+    console.print(f"wrote {summary.output}: {summary.label}, {summary.frames} frames at {summary.fps:g} fps, "
+                  f"{summary.fighters} fighter{'s' if summary.fighters > 1 else ''}", highlight=False)
+
+
+@app.command("export-bvh")
+def export_bvh(
+    dataset: Annotated[str, typer.Argument(help="A ds.h5 or duo.h5 dataset.")],
+    output: Annotated[str, typer.Option("-o", "--output", help="The .bvh file to write.")],
+    clip: Annotated[Optional[str], typer.Option(help="Clip name or index (default: the first).")] = None,
+    fighter: Annotated[Optional[int], typer.Option(help="duo.h5: fighter 0 or 1 (default: the one --clip names, else 0).")] = None,
+) -> None:
+    """Export a retargeted clip as BVH (Y-up, centimetres, the humanoid's 15 joints) for Blender."""
+    from maaip.eval.bvh_export import export_bvh as run_export
+
+    try:
+        summary = run_export(dataset, output, clip=clip, fighter=fighter)
+    except MaaipError as exc:
+        fail(str(exc))
+    console.print(f"wrote {summary.output}: {summary.clip} (fighter {summary.fighter}), {summary.frames} frames "
+                  f"at {summary.rate:g} Hz", highlight=False)
+
+
+report_app = typer.Typer(help="Reports on trained runs: damage, heading, imitation, curves.", no_args_is_help=True)
+app.add_typer(report_app, name="report")
+
+
+@report_app.command("curves")
+def report_curves(
+    run: Annotated[str, typer.Argument(help="A run folder (with metrics.csv) or a metrics CSV file.")],
+    output: Annotated[str, typer.Option("-o", "--output", help="The PNG to write.")] = "curves.png",
+    columns: Annotated[Optional[str], typer.Option(help="Comma-separated columns to plot (default: grouped by kind).")] = None,
+) -> None:
+    """Plot a run's learning curves from its metrics.csv."""
+    from maaip.eval.curves import plot_curves
+
+    names = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
+    try:
+        groups = plot_curves(run, output, names)
+    except MaaipError as exc:
+        fail(str(exc))
+    console.print(f"wrote {output}: " + "; ".join(f"{title} ({len(cols)})" for title, cols in groups), highlight=False)
+
+
+@report_app.command("imitation")
+def report_imitation(
+    run: Annotated[str, typer.Argument(help="A trained run folder.")],
+    single: Annotated[str, typer.Option(help="The single-actor dataset (ds.h5).")],
+    interaction: Annotated[str, typer.Option(help="The interaction dataset (duo.h5).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Discriminator-free imitation scores of a run's rollouts against the datasets."""
+    from maaip.eval.imitation import report_imitation_run
+
+    try:
+        report = report_imitation_run(run, single, interaction)
+    except MaaipError as exc:
+        fail(str(exc))
+    typer.echo(json.dumps(report.to_dict()) if as_json else json.dumps(report.to_dict(), indent=2))
+
+
+def _print_results(results: list, columns: list[tuple[str, str]], title: str) -> None:
+    table = Table(title=title)
+    table.add_column("run")
+    table.add_column("control")
+    for _, header in columns:
+        table.add_column(f"{header} f0", justify="right")
+        table.add_column(f"{header} f1", justify="right")
+    for r in results:
+        cells = []
+        for key, _ in columns:
+            cells += [f"{v:.2f}" if isinstance(v, float) else str(v) for v in getattr(r, key)]
+        table.add_row(Path(r.run).name or r.run, r.control, *cells)
+    console.print(table)
+
+
+def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool) -> None:
+    from maaip.eval.reports import evaluate_runs, write_damage_report, write_heading_report
+
+    try:
+        results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading)
+        files = (write_heading_report if heading else write_damage_report)(results, out)
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps({"runs": [r.to_dict() for r in results]}))
+        return
+    if heading:
+        _print_results(results, [("heading_return", "return"), ("falls", "falls")],
+                       f"Average normalised heading return ({episodes} episodes x {length} steps)")
+    else:
+        _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("falls", "falls")],
+                       f"Mean cumulative damage in N ({episodes} episodes x {length} steps)")
+    console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
+
+
+@report_app.command("damage")
+def report_damage(
+    runs: Annotated[list[str], typer.Argument(help="Trained run folders.")],
+    episodes: Annotated[int, typer.Option(help="Seeded episodes per run (the paper: 32).")] = 32,
+    length: Annotated[int, typer.Option(help="Policy steps per episode (the paper: 1200).")] = 1200,
+    seed: Annotated[int, typer.Option(help="Seed of the initial states (the same for every run).")] = 0,
+    out: Annotated[str, typer.Option(help="Folder for damage.csv/.md/.json/.png.")] = "reports",
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Damage received and dealt per fighter (the paper's Table 1)."""
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=False)
+
+
+@report_app.command("heading")
+def report_heading(
+    runs: Annotated[list[str], typer.Argument(help="Trained run folders.")],
+    episodes: Annotated[int, typer.Option(help="Seeded episodes per run (the paper: 32).")] = 32,
+    length: Annotated[int, typer.Option(help="Policy steps per episode (the paper: 500).")] = 500,
+    seed: Annotated[int, typer.Option(help="Seed of the initial states and targets.")] = 0,
+    out: Annotated[str, typer.Option(help="Folder for heading.csv/.md/.json/.png.")] = "reports",
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Average normalised heading return per fighter (the paper's Table 2)."""
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=True)
+
+
+@app.command()
+def export(
+    run: Annotated[str, typer.Argument(help="A trained run folder.")],
+    output: Annotated[str, typer.Option("-o", "--output", help="The .onnx file to write.")] = "fighter.onnx",
+) -> None:
+    """Export the run's policy (observation normalisation included) as ONNX for game engines."""
+    from maaip.eval.onnx_export import export_onnx
+
+    try:
+        path = export_onnx(run, output)
+    except MaaipError as exc:
+        fail(str(exc))
+    console.print(f"wrote {path}: inputs obs (N, 274), fighter (N,); output action (N, 28) radians", highlight=False)
 
 
 def main() -> None:

@@ -57,7 +57,7 @@ def test_render_a_pair_and_a_single_clip(datasets, tmp_path) -> None:
 
 def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
     cases = [
-        (["render", str(tmp_path), "-o", str(tmp_path / "a.mp4")], "policy rollouts need a trained run (not implemented yet)"),
+        (["render", str(tmp_path), "-o", str(tmp_path / "a.mp4")], "checkpoints/last.pt: no checkpoint found"),
         (["render", str(datasets["ds"]), "--clip", "nope", "-o", str(tmp_path / "a.mp4")], "no clip named 'nope' (clips: solo/0, solo/1)"),
         (["render", str(datasets["ds"]), "--clip", "7", "-o", str(tmp_path / "a.mp4")], "clip index 7 is out of range"),
         (["render", str(tmp_path / "none.h5"), "-o", str(tmp_path / "a.mp4")], "no such file"),
@@ -101,7 +101,7 @@ def test_report_curves_and_imitation(datasets, tmp_path) -> None:
 
     result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["ds"]),
                                  "--interaction", str(datasets["duo"])])
-    assert result.exit_code == 2 and "not implemented yet" in result.stderr
+    assert result.exit_code == 2 and "no checkpoint found" in result.stderr  # a folder that holds no run
     result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["duo"]),
                                  "--interaction", str(datasets["duo"])])
     assert result.exit_code == 2 and "expected the single one" in result.stderr

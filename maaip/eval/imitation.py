@@ -434,8 +434,10 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
     )
 
 
-def report_imitation_run(run: Path | str, single: Path | str, interaction: Path | str) -> ImitationReport:
-    """The imitation report of a trained run (``maaip report imitation``); needs policy rollouts."""
+def report_imitation_run(run: Path | str, single: Path | str, interaction: Path | str, *, envs: int = 8,
+                         steps: int = 300, seed: int = 0) -> ImitationReport:
+    """The imitation report of a trained run (``maaip report imitation``): ``envs`` seeded scenes of
+    ``steps`` policy steps with deterministic means, scored against both datasets."""
     from maaip.errors import MaaipError
     from maaip.eval.clips import dataset_kind
 
@@ -447,5 +449,8 @@ def report_imitation_run(run: Path | str, single: Path | str, interaction: Path 
         if kind != expected:
             raise MaaipError(f"{path}: is an {kind} dataset, expected the {expected} one "
                              f"(--single ds.h5 --interaction duo.h5)")
-    raise MaaipError(f"{run}: the imitation report needs rollouts of the trained policy, which are not "
-                     "implemented yet (maaip.eval.imitation.imitation_report scores them once they exist)")
+    from maaip.data.datasets import read_interaction, read_single
+    from maaip.eval.reports import rollout_run
+
+    record = rollout_run(run, n_envs=envs, steps=steps, seed=seed)
+    return imitation_report(record.imitation_rollout(), read_single(single), read_interaction(interaction))

@@ -123,7 +123,7 @@ def flash_intensity(damage: np.ndarray, threshold: float = 10.0, frames: int = 5
     """(T, F) flash strength in [0, 1]: a(t) = max over k < frames of [damage(t - k) > threshold] (1 - k / frames)."""
     hit = np.asarray(damage, dtype=np.float64) > threshold
     out = np.zeros(hit.shape)
-    for k in range(max(frames, 1)):
+    for k in range(min(max(frames, 1), len(hit))):
         shifted = np.zeros_like(hit)
         shifted[k:] = hit[: len(hit) - k] if k else hit
         out = np.maximum(out, shifted * (1.0 - k / max(frames, 1)))
@@ -380,13 +380,13 @@ def render_source(
     max_frames: int | None = None,
     shadows: bool = False,
 ) -> RenderSummary:
-    """Render a dataset clip (ds.h5: one fighter; duo.h5: the pair); a run folder is not supported yet."""
+    """Render a dataset clip (ds.h5: one fighter; duo.h5: the pair), or a bout of a run's policy (a run folder)."""
     from maaip.eval.clips import select_motion
 
     source = Path(source)
     if source.is_dir():
-        raise MaaipError(f"{source}: policy rollouts need a trained run (not implemented yet); "
-                         "render a dataset clip instead: maaip render ds.h5|duo.h5 --clip NAME")
+        return _render_run(source, output, fps=fps, width=width, height=height, max_frames=max_frames,
+                           shadows=shadows)
     _check_output(output)
     motion = select_motion(source, clip)
     rate = float(fps) if fps is not None else motion.rate
@@ -397,3 +397,18 @@ def render_source(
         qpos = qpos[: max(int(max_frames), 1)]
     render_states(qpos, output, rate, width=width, height=height, shadows=shadows)
     return RenderSummary(str(output), motion.label, len(qpos), rate, qpos.shape[1])
+
+
+def _render_run(run: Path, output: Path | str, *, fps: float | None, width: int, height: int,
+                max_frames: int | None, shadows: bool) -> RenderSummary:
+    """One seeded bout of the run's policy (deterministic means), damage flashes on."""
+    from maaip.eval.reports import rollout_run
+
+    _check_output(output)
+    steps = int(max_frames) if max_frames is not None else 300
+    record = rollout_run(run, n_envs=1, steps=max(steps, 1), seed=0)
+    rate = float(fps) if fps is not None else record.rate
+    qpos = retime(record.qpos[:, 0], record.rate, rate)
+    damage = retime(record.received[:, 0], record.rate, rate)
+    render_states(qpos, output, rate, width=width, height=height, damage=damage, shadows=shadows)
+    return RenderSummary(str(output), f"{run.name} policy bout", len(qpos), rate, qpos.shape[1])

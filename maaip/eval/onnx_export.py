@@ -1,0 +1,71 @@
+"""The trained policy as ONNX, for game engines (Unity Sentis / Barracuda, Unreal NNE).
+
+Graph ``fighter`` (opset 17)::
+
+    inputs   obs      (N, 274) float32   the fighter's raw observation (maaip.sim.observations)
+             fighter  (N,)     int64     0 or 1: which fighter of the bout it drives
+             heading  (N, 2)   float32   heading-task runs only: target direction in the
+                                         fighter's heading frame
+    output   action   (N, 28)  float32   deterministic action in radians: an exponential map
+                                         per ball joint and one angle per elbow/knee
+                                         (layout: maaip.sim.actions)
+
+Observation normalisation (the run's running mean/std, clipped) is inside the graph, so an
+engine feeds raw features. The exporter is torch's TorchScript-based one: the dynamo-based
+default needs onnxscript, which is not in our stack, and this graph is a plain MLP.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from maaip.data.takes import atomic_path
+from maaip.rl.inference import TrainedPolicy, load_policy
+
+OPSET = 17
+
+
+class _ExportedPolicy(nn.Module):
+    def __init__(self, trained: TrainedPolicy) -> None:
+        super().__init__()
+        self.policy = trained.policy.cpu().float()
+        norm = trained.normalizer
+        self.register_buffer("mean", norm.mean.detach().cpu().float().clone())
+        self.register_buffer("std", norm.std.detach().cpu().float().clone())
+        self.clip = float(norm.clip)
+        self.heading = trained.heading
+
+    def forward(self, obs: torch.Tensor, fighter: torch.Tensor, heading: torch.Tensor | None = None) -> torch.Tensor:
+        x = ((obs - self.mean) / self.std).clamp(-self.clip, self.clip)
+        if self.heading:
+            x = torch.cat([x, heading], dim=-1)
+        return self.policy.to_action(self.policy.mean(x, fighter))
+
+
+def export_onnx(run: Path | str, output: Path | str) -> Path:
+    """Write the run's policy to ``output`` (atomically) and return the path."""
+    trained = load_policy(run, device="cpu")
+    model = _ExportedPolicy(trained).eval()
+    n_obs = trained.normalizer.size
+    args: tuple[torch.Tensor, ...] = (torch.zeros(2, n_obs), torch.tensor([0, 1]))
+    names = ["obs", "fighter"]
+    if trained.heading:
+        args += (torch.zeros(2, 2),)
+        names.append("heading")
+    output = Path(output)
+    with atomic_path(output) as tmp:
+        torch.onnx.export(
+            model, args, str(tmp), dynamo=False, opset_version=OPSET, input_names=names, output_names=["action"],
+            dynamic_axes={name: {0: "batch"} for name in [*names, "action"]},
+        )
+    return output
+
+
+def torch_reference(run: Path | str, obs: np.ndarray, fighter: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+    """The same actions computed by torch, for checking an exported file."""
+    trained = load_policy(run, device="cpu")
+    return trained.act(obs[:, None], fighter[:, None], heading=None if heading is None else heading[:, None])[:, 0]

@@ -1,0 +1,164 @@
+"""The paper's evaluation tables: damage (its Table 1) and heading (its Table 2).
+
+Every run is evaluated on the same seeded initial states (the environment's random global
+positions and orientations, drawn from ``seed``), with deterministic policy means.
+
+Damage: ``episodes`` scenes run for up to ``length`` policy steps; an episode ends at the
+first fall of either fighter (as in training). Per fighter, the cumulative contact normal
+force received on head, torso and pelvis (N) over the episode, and the same dealt to the
+opponent, averaged over episodes (std as spread).
+
+Heading: each fighter gets a target direction, redrawn as in training; its normalised
+task return is the mean per-step heading reward (:func:`maaip.rl.rewards.heading_reward`,
+in [0, 1]) over the episode, i.e. the return divided by the episode length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maaip.errors import MaaipError
+from maaip.eval.tables import TableFiles, write_table
+from maaip.rl.inference import TrainedPolicy, load_policy
+from maaip.rl.rewards import HeadingTargets, heading_in_local_frame, heading_reward, root_yaw
+from maaip.sim.env import EnvConfig, FightEnv
+
+
+class ReportError(MaaipError):
+    """A run that cannot be evaluated as asked."""
+
+
+@dataclass
+class RunResult:
+    """One run's evaluation; lists hold one value per fighter."""
+
+    run: str
+    control: str
+    episodes: int
+    length: int
+    received: list[float]
+    received_std: list[float]
+    dealt: list[float]
+    dealt_std: list[float]
+    falls: list[int]
+    heading_return: list[float] | None = None
+    heading_return_std: list[float] | None = None
+    iteration: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def _load(run: str | Path) -> TrainedPolicy:
+    if not Path(run).exists():
+        raise ReportError(f"{run}: no such run folder")
+    return load_policy(run)
+
+
+def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool) -> dict[str, np.ndarray]:
+    """Run one episode per scene; sums per scene and fighter until its first end."""
+    config = EnvConfig(max_steps=length, reference_probability=0.0)
+    env = FightEnv(episodes, seed=seed, config=config)
+    n, f = env.n_envs, env.n_fighters
+    targets = None
+    if heading:
+        resample = policy.config.reward.heading_resample_steps
+        targets = HeadingTargets(n, f, resample, np.random.default_rng(seed + 1))
+    live = np.ones(n, dtype=bool)
+    sums = {k: np.zeros((n, f)) for k in ("received", "dealt", "heading")}
+    steps = np.zeros(n)
+    fell = np.zeros((n, f), dtype=bool)
+    for _ in range(length):
+        heading_input = None
+        if policy.heading and targets is not None:
+            yaw = root_yaw(env.body_states().quat[:, :, 0])
+            heading_input = heading_in_local_frame(targets.directions, yaw)
+        elif policy.heading:
+            raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
+        actions = policy.act(env.obs, deterministic=True, heading=heading_input)
+        result = env.step(actions)
+        weight = live[:, None]
+        sums["received"] += weight * result.damage.received
+        sums["dealt"] += weight * result.damage.dealt
+        if targets is not None:
+            r = heading_reward(targets.directions, result.root_linvel, policy.config.reward.heading_speed,
+                               policy.config.reward.heading_error_scale)
+            sums["heading"] += weight * r
+            targets.step(result.done)
+        steps += live
+        fell |= result.fallen & live[:, None]
+        live &= ~result.done
+        if not live.any():
+            break
+    sums["steps"] = steps
+    sums["fell"] = fell
+    return sums
+
+
+def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200, seed: int = 0,
+                  heading: bool = False) -> list[RunResult]:
+    """Evaluate each run on the same seeded starts; ``heading`` also scores the heading task."""
+    if episodes < 1 or length < 1:
+        raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
+    results = []
+    for run in runs:
+        policy = _load(run)
+        sums = _episodes(policy, episodes, length, seed, heading)
+        received, dealt = sums["received"], sums["dealt"]
+        result = RunResult(
+            run=str(run), control=policy.config.reward.control, episodes=episodes, length=length,
+            received=received.mean(0).tolist(), received_std=received.std(0).tolist(),
+            dealt=dealt.mean(0).tolist(), dealt_std=dealt.std(0).tolist(),
+            falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
+        )
+        if heading:
+            normalised = sums["heading"] / np.maximum(sums["steps"], 1)[:, None]
+            result.heading_return = normalised.mean(0).tolist()
+            result.heading_return_std = normalised.std(0).tolist()
+        results.append(result)
+    return results
+
+
+def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
+    rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
+             "dealt": r.dealt, "dealt_std": r.dealt_std, "falls": [float(x) for x in r.falls]} for r in results]
+    return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
+                       f"{results[0].length} steps", chart="received", error="received_std", label="control",
+                       ylabel="damage received (N)")
+
+
+def write_heading_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
+    rows = [{"run": r.run, "control": r.control, "heading_return": r.heading_return or [],
+             "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls]}
+            for r in results]
+    return write_table(rows, out_dir, "heading", f"Average normalised heading return, {results[0].episodes} "
+                       f"episodes x {results[0].length} steps", chart="heading_return", error="heading_return_std",
+                       label="control", ylabel="normalised return")
+
+
+def policy_actor(policy: TrainedPolicy, env: FightEnv):
+    """``obs -> actions`` with deterministic means; heading-task policies are asked to keep
+    heading straight on (target = their own facing direction), a neutral choice for videos
+    and imitation scores."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        heading = None
+        if policy.heading:
+            heading = np.zeros((*obs.shape[:-1], 2), dtype=np.float32)
+            heading[..., 0] = 1.0
+        return policy.act(obs, deterministic=True, heading=heading)
+
+    return act
+
+
+def rollout_run(run: str | Path, n_envs: int, steps: int, seed: int = 0):
+    """A recorded bout of a trained run's policy (:class:`maaip.eval.rollout.RolloutRecord`)."""
+    from maaip.eval.rollout import collect_rollout
+
+    policy = _load(run)
+    env = FightEnv(n_envs, seed=seed, config=EnvConfig(max_steps=max(steps, 1), reference_probability=0.0))
+    return collect_rollout(policy_actor(policy, env), n_envs, steps, seed=seed, env=env)

@@ -1,0 +1,104 @@
+"""Reports, ONNX export, run rendering and the imitation report on tiny trained runs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from maaip.cli import app
+from maaip.rl.demos import load_demonstrations
+from maaip.rl.trainer import Trainer
+from test_rl_data import make_datasets
+from test_rl_trainer import tiny_config
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("runs")
+    ds, duo = make_datasets(folder)
+    demos = load_demonstrations(ds, [duo])
+    out = {"ds": ds, "duo": duo}
+    for control in ("none", "heading"):
+        config = tiny_config(iterations=2)
+        config = replace(config, reward=replace(config.reward, control=control)).validate()
+        Trainer(config, demos, folder / control).train()
+        out[control] = folder / control
+    return out
+
+
+def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path) -> None:
+    args = ["report", "damage", str(runs["none"]), "--episodes", "3", "--length", "25", "--out", str(tmp_path), "--json"]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    report = json.loads(first.stdout)
+    (run,) = report["runs"]
+    assert (run["control"], run["episodes"], run["length"]) == ("none", 3, 25)
+    assert len(run["received"]) == len(run["dealt"]) == len(run["falls"]) == 2
+    # Whatever fighter 0 received, fighter 1 dealt (same episodes, same contacts).
+    assert run["received"][0] == pytest.approx(run["dealt"][1]) and run["received"][1] == pytest.approx(run["dealt"][0])
+    assert min(run["received"]) >= 0
+    again = json.loads(runner.invoke(app, args).stdout)
+    assert again == report  # same seeded starts, deterministic means
+    for suffix in ("csv", "md", "json", "png"):
+        assert (tmp_path / f"damage.{suffix}").stat().st_size > 0
+    assert "none" in (tmp_path / "damage.md").read_text()
+
+
+def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
+    result = runner.invoke(app, ["report", "heading", str(runs["heading"]), str(runs["none"]), "--episodes", "2",
+                                 "--length", "20", "--out", str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    heading_run, plain_run = json.loads(result.stdout)["runs"]
+    assert heading_run["control"] == "heading" and plain_run["control"] == "none"
+    for run in (heading_run, plain_run):
+        assert all(0.0 <= v <= 1.0 for v in run["heading_return"])
+    # A heading-conditioned policy cannot be scored on damage without its targets.
+    bad = runner.invoke(app, ["report", "damage", str(runs["heading"]), "--episodes", "1", "--length", "5",
+                              "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "heading" in bad.output
+
+
+def test_onnx_export_matches_torch(runs, tmp_path) -> None:
+    import onnxruntime
+
+    from maaip.eval.onnx_export import torch_reference
+
+    for name in ("none", "heading"):
+        path = tmp_path / f"{name}.onnx"
+        result = runner.invoke(app, ["export", str(runs[name]), "-o", str(path)])
+        assert result.exit_code == 0, result.output
+        rng = np.random.default_rng(1)
+        obs = rng.normal(size=(7, 274)).astype(np.float32) * 3
+        fighter = np.array([0, 1, 0, 1, 1, 0, 0], dtype=np.int64)
+        feeds = {"obs": obs, "fighter": fighter}
+        heading = None
+        if name == "heading":
+            angle = rng.uniform(-np.pi, np.pi, 7)
+            heading = np.stack([np.cos(angle), np.sin(angle)], axis=1).astype(np.float32)
+            feeds["heading"] = heading
+        (onnx_actions,) = onnxruntime.InferenceSession(str(path)).run(None, feeds)
+        np.testing.assert_allclose(onnx_actions, torch_reference(runs[name], obs, fighter, heading), atol=1e-4)
+
+
+def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
+    frames = tmp_path / "frames"
+    result = runner.invoke(app, ["render", str(runs["none"]), "-o", str(frames), "--frames", "3", "--width", "160",
+                                 "--height", "120"])
+    assert result.exit_code == 0, result.output
+    assert len(list(frames.glob("*.png"))) == 3
+
+    from maaip.eval.imitation import report_imitation_run
+
+    report = report_imitation_run(runs["none"], runs["ds"], runs["duo"], envs=2, steps=40).to_dict()
+    assert json.dumps(report)  # serialisable for --json
+    assert (report["envs"], report["steps"]) == (2, 40)
+    assert report["single"] is not None and report["interaction"] is not None
+    assert len(report["falls_per_minute"]) == 2 and report["mean_distance_m"] > 0
+
