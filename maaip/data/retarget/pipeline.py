@@ -22,7 +22,9 @@ square over all valid target samples of the clip, ``max_error_mm`` the largest,
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +69,8 @@ class RetargetSettings:
     #: Torch threads while fitting. The batches are small enough (34 x 34 blocks, a few thousand
     #: frames) that one thread is as fast as two on a quiet machine and far faster on a busy one.
     threads: int = 1
+    #: Actors of a take fitted at once, one per thread (0: one per core).
+    actor_workers: int = 0
     #: BVH: rebuild joint targets with the humanoid's bone lengths (:func:`proportion_targets`).
     bvh_proportions: bool = True
     #: BVH: fit → re-anchor rounds (:func:`reanchored_targets`).
@@ -75,7 +79,8 @@ class RetargetSettings:
     def to_dict(self) -> dict:
         return {"keyframe_step": self.keyframe_step, "refine_offsets": self.refine_offsets,
                 "orientation_weight": self.orientation_weight, "joint_map": self.joint_map,
-                "contact": self.contact, "threads": self.threads, "bvh_proportions": self.bvh_proportions, "fit": dict(self.fit.__dict__)}
+                "contact": self.contact, "threads": self.threads, "actor_workers": self.actor_workers,
+                "bvh_proportions": self.bvh_proportions, "fit": dict(self.fit.__dict__)}
 
 
 @dataclass
@@ -306,6 +311,20 @@ def bone_direction_errors(pose: Pose, source: np.ndarray, tree: np.ndarray, body
     return out
 
 
+def _map_actors(function: Callable[[str], Any], names: list[str], workers: int) -> list[Any]:
+    """``function`` over the actors of a take, the actors in parallel threads when there are cores.
+
+    The actors' fits are independent, and the solver is many small torch ops on one intra-op
+    thread each (more threads per op were slower); torch releases the GIL inside its ops, so
+    two actors on two threads use both cores.
+    """
+    workers = min(len(names), workers if workers > 0 else (os.cpu_count() or 1))
+    if workers <= 1:
+        return [function(n) for n in names]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(function, names))
+
+
 @contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run with ``n`` torch threads (if n > 0), restoring the previous count afterwards."""
@@ -345,25 +364,27 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
             raise RetargetError(f"take {take.name!r}, actor {name!r}: {exc}") from None
     world_scale = float(np.exp(np.mean(np.log(list(scales.values())))))
     # floor: marker actors from their calibration fits (which also refine the offsets)
-    offsets: dict[str, np.ndarray] = {}
-    floors = []
-    for name, at in prepared.items():
-        offsets[name] = at.local
+    def calibrate_actor(name: str) -> tuple[np.ndarray, float | None]:
+        at = prepared[name]
+        local = at.local
         stacked = world_scale * np.concatenate(positions[name])
         floor_seen = None
         if settings.refine_offsets and at.kind == "markers":
-            offsets[name], floor_seen = calibrate.refine_offsets(Targets.make(at.body, at.local, stacked, at.weight),
-                                                                 at.local, FitSettings(**{**settings.fit.__dict__,
-                                                                                          "floor": None}))
+            local, floor_seen = calibrate.refine_offsets(Targets.make(at.body, at.local, stacked, at.weight),
+                                                         at.local, FitSettings(**{**settings.fit.__dict__,
+                                                                                  "floor": None}))
         if floor_seen is None:
             floor_seen = calibrate.estimate_floor(stacked, at.body, at.local, 1.0)
-        if floor_seen is not None:
-            floors.append(floor_seen)
+        return local, floor_seen
+
+    calibrated = dict(zip(prepared, _map_actors(calibrate_actor, list(prepared), settings.actor_workers)))
+    offsets = {name: local for name, (local, _) in calibrated.items()}
+    floors = [f for _, f in calibrated.values() if f is not None]
     floor = float(np.median(floors)) if floors else None  # in scaled metres
     fit_settings = settings.fit if floor is not None else FitSettings(**{**settings.fit.__dict__, "floor": None})
     shift = np.array([0.0, 0.0, floor if floor is not None else 0.0])
-    out: dict[str, list[ClipFit]] = {}
-    for name, at in prepared.items():
+    def fit_actor(name: str) -> list[ClipFit]:
+        at = prepared[name]
         actor = take.actors[name]
         scaled = [world_scale * p - shift for p in positions[name]]
         tree = target_tree(at, actor.parents) if at.kind == "joints" else None
@@ -388,7 +409,9 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
                 pose = Solver(fit_settings).solve(full, pose).pose
             fits.append(ClipFit(take.name, name, k, clip.rate, pose.qpos(), clip_errors(pose, targets, floor),
                                 targets))
-        out[name] = fits
+        return fits
+
+    out = dict(zip(prepared, _map_actors(fit_actor, list(prepared), settings.actor_workers)))
     info: dict = {"actor_scales": scales, "sources": {n: a.source for n, a in prepared.items()}}
     if settings.contact and len(out) == 2:
         info["penetration_before_mm"], info["penetration_after_mm"] = _refine_pairs(out, fit_settings, floor)
