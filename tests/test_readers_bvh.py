@@ -3,11 +3,8 @@ edge cases, units and axes, and bad inputs (never a hang)."""
 
 from __future__ import annotations
 
-import signal
 import time
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -15,27 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from maaip.data.capture import CaptureError
 from maaip.data.readers import UNIT_SCALES, read_bvh, read_capture
+from timeouts import deadline
 
 
-class Hang(BaseException):
-    """Raised by :func:`deadline`; a BaseException so that no ``except Exception`` in the reader
-    (which turns library failures into CaptureError) can swallow it."""
-
-
-@contextmanager
-def deadline(seconds: int) -> Iterator[None]:
-    """Fail (instead of hanging) when the block runs longer than ``seconds``."""
-
-    def on_alarm(signum: int, frame: object) -> None:
-        raise Hang(f"took longer than {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -4,7 +4,6 @@ up axis, integer wrap, header/parameter disagreements, the ezc3d fallback and ba
 from __future__ import annotations
 
 import os
-import signal
 import struct
 import sys
 import time
@@ -19,27 +18,9 @@ from maaip.data.capture import CaptureError
 from maaip.data.readers import c3d as c3d_module
 from maaip.data.readers import read_capture, read_c3d
 from maaip.data.readers.c3d import int_wrap_flags
+from timeouts import deadline
 
 
-class Hang(BaseException):
-    """Raised by :func:`deadline`; a BaseException so that no ``except Exception`` in the reader
-    (which turns library failures into CaptureError) can swallow it."""
-
-
-@contextmanager
-def deadline(seconds: int) -> Iterator[None]:
-    """Fail (instead of hanging) when the block runs longer than ``seconds``."""
-
-    def on_alarm(signum: int, frame: object) -> None:
-        raise Hang(f"took longer than {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -2,36 +2,16 @@
 
 from __future__ import annotations
 
-import signal
 import time
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
 
 from maaip.data.capture import CaptureError
 from maaip.data.readers import read_capture, read_tsv
+from timeouts import deadline
 
-class Hang(BaseException):
-    """Raised by :func:`deadline`; a BaseException so that the reader cannot swallow it."""
-
-
-@contextmanager
-def deadline(seconds: int) -> Iterator[None]:
-    """Fail (instead of hanging) when the block runs longer than ``seconds``."""
-
-    def on_alarm(signum: int, frame: object) -> None:
-        raise Hang(f"took longer than {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 ANIMATION_44 = (
