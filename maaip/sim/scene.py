@@ -142,6 +142,9 @@ def build_scene(n_fighters: int = 2, spacing: float = 1.5) -> Scene:
         rgba=[0.55, 0.58, 0.6, 1], friction=[1.0, 0.05, 0.01],
     )
     world.add_light(pos=[0, 0, 6], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    # Visual only: a sky for rendered videos (no effect on physics).
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.62, 0.72, 0.82], rgb2=[0.1, 0.12, 0.16], width=256, height=256)
 
     prefixes = [fighter_prefix(i) for i in range(n_fighters)]
     for i, prefix in enumerate(prefixes):
