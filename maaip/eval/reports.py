@@ -15,6 +15,7 @@ in [0, 1]) over the episode, i.e. the return divided by the episode length.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -140,7 +141,7 @@ def write_heading_report(results: list[RunResult], out_dir: Path | str) -> Table
                        label="control", ylabel="normalised return")
 
 
-def policy_actor(policy: TrainedPolicy, env: FightEnv):
+def policy_actor(policy: TrainedPolicy) -> Callable[[np.ndarray], np.ndarray]:
     """``obs -> actions`` with deterministic means; heading-task policies are asked to keep
     heading straight on (target = their own facing direction), a neutral choice for videos
     and imitation scores."""
@@ -161,4 +162,4 @@ def rollout_run(run: str | Path, n_envs: int, steps: int, seed: int = 0):
 
     policy = _load(run)
     env = FightEnv(n_envs, seed=seed, config=EnvConfig(max_steps=max(steps, 1), reference_probability=0.0))
-    return collect_rollout(policy_actor(policy, env), n_envs, steps, seed=seed, env=env)
+    return collect_rollout(policy_actor(policy), n_envs, steps, seed=seed, env=env)
