@@ -3,7 +3,8 @@ file, flags, or a run being resumed), read the datasets, pick the run folder.
 
 Resolution order: preset -> ``--config`` TOML -> explicit flags. A resumed run takes the
 config and dataset paths of its checkpoint; only ``--iterations`` (the new total) and
-``--device`` may change.
+``--device`` may change. A continuation (:func:`build_continuation`) starts a new run folder
+from another run's last checkpoint with a new control reward.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Callable
 
 from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint
 from maaip.rl.config import TrainConfig, load_toml, preset
-from maaip.rl.demos import DemonstrationError, load_demonstrations
+from maaip.rl.demos import DemonstrationError, Demonstrations, load_demonstrations
 from maaip.rl.trainer import Trainer, TrainError, TrainSummary, resolve_resume
 
 
@@ -100,6 +101,59 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
     return Trainer(config, demos, run_dir, progress=progress)
 
 
+def continuation_config(config: TrainConfig, iteration: int, control: str, extra_iterations: int,
+                        control_ramp: int | None = None) -> TrainConfig:
+    """``config`` with ``reward.control`` replaced, the control reward switched on at ``iteration``
+    (the checkpoint's) with a linear ramp of ``control_ramp`` iterations (default: the config's
+    ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``.
+
+    Only the reward and the schedule change, so the checkpoint's networks, normalisers,
+    discriminators and optimisers fit the new run unchanged; the heading task is refused
+    (it adds two policy and value inputs).
+    """
+    if "heading" in (control, config.reward.control):
+        raise TrainError("a continuation cannot switch to or from the heading task (it changes the network inputs)")
+    if extra_iterations < 0:
+        raise TrainError(f"extra iterations must be >= 0, got {extra_iterations}")
+    ramp = config.schedule.control_ramp if control_ramp is None else control_ramp
+    if ramp < 0:
+        raise TrainError(f"control ramp must be >= 0, got {ramp}")
+    return replace(
+        config,
+        run=replace(config.run, iterations=iteration + extra_iterations),
+        reward=replace(config.reward, control=control),
+        schedule=replace(config.schedule, control_start=iteration, control_ramp=ramp),
+    ).validate()
+
+
+def build_continuation(source: Path | str, out: Path | str, control: str, extra_iterations: int, *,
+                       control_ramp: int | None = None, demos: Demonstrations | None = None,
+                       progress: Callable[[dict], None] | None = None) -> Trainer:
+    """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
+
+    The trainer starts from the checkpoint's complete state (policy, value, normalisers,
+    discriminators, optimisers, replay buffers, scene states, RNG streams and iteration count
+    ``k``) under :func:`continuation_config`: it trains from iteration ``k`` to
+    ``k + extra_iterations``, and its metrics and checkpoints go to ``out``; ``source`` is only
+    read. Continuations of one checkpoint with different controls therefore differ only in
+    their rewards, and one with ``control="none"`` trains exactly as resuming ``source`` would.
+    ``demos`` defaults to the datasets the checkpoint names.
+    """
+    config, state = resolve_resume(source)
+    out = Path(out)
+    if out.resolve() == Path(source).resolve():
+        raise TrainError(f"{out}: a continuation needs its own folder (to go on in {source}, use --resume)")
+    if (checkpoint_dir(out) / "last.pt").exists():
+        raise TrainError(f"{out}: already holds a run; pick another folder")
+    config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp)
+    if demos is None:
+        sources = state.get("sources") or {}
+        if not sources.get("single") or not sources.get("interaction"):
+            raise TrainError(f"{source}: the checkpoint names no datasets; pass the demonstrations")
+        demos = load_demonstrations(sources["single"], sources["interaction"])
+    return Trainer(config, demos, out, resume_state=state, progress=progress)
+
+
 def format_progress(m: dict) -> str:
     """One progress line per iteration."""
     def f(key: str, fmt: str = ".2f") -> str:
@@ -123,5 +177,6 @@ def run_training(opts: TrainOptions, progress: Callable[[dict], None] | None = N
         distributed.teardown()
 
 
-__all__ = ["TrainOptions", "run_training", "build_trainer", "format_progress", "resolve_config",
+__all__ = ["TrainOptions", "run_training", "build_trainer", "build_continuation", "continuation_config",
+           "format_progress", "resolve_config",
            "DemonstrationError", "find_checkpoint"]

@@ -1,0 +1,170 @@
+"""The paper's damage experiment (its Table 1) at ``cpu``-preset scale.
+
+From the bundled sample (``raw_mocap/`` -> ``maaip ingest`` -> ``maaip retarget --also-single``,
+or datasets given with ``--single`` / ``--interaction``) it trains one imitation-only run for
+``--iterations`` N, then three continuations of its last checkpoint for ``--extra`` M
+iterations each (:func:`maaip.rl.launch.build_continuation`: the same networks, normalisers,
+discriminators, optimisers, scene states and random streams): imitation only, damage-min and
+damage-max, the control reward ramping in over ``--control-ramp`` iterations from iteration N.
+The three are evaluated with :func:`maaip.eval.reports.evaluate_runs` on the same seeded starts
+(``--episodes`` x ``--length``, deterministic means) and the damage table is printed and written
+(``damage.csv/.md/.json/.png`` in ``--out``).
+
+The figure (last line) is whether the paper's direction holds: per fighter, damage received
+by the damage-min run below the imitation run's, and damage dealt by the damage-max run above
+it (4 comparisons). ``--imitation-run DIR`` skips the shared run and continues an existing
+imitation-only run (its datasets as its checkpoint names them, unless given). Training runs one
+process at a time; smoke size:
+``--iterations 2 --extra 2 --episodes 2 --length 20``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from maaip.eval.reports import RunResult, evaluate_runs, write_damage_report
+from maaip.rl.config import cpu_preset
+from maaip.rl.demos import load_demonstrations
+from maaip.rl.launch import build_continuation
+from maaip.rl.trainer import Trainer, resolve_resume
+
+CONTROLS = ("none", "damage-min", "damage-max")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def prepare_datasets(work: Path, raw: Path) -> tuple[Path, Path]:
+    """ingest + retarget the raw sample into ``work`` with the CLI; returns (ds.h5, duo.h5)."""
+    takes, single, duo = work / "takes.h5", work / "ds.h5", work / "duo.h5"
+    for args in (["ingest", str(raw), "-o", str(takes)],
+                 ["retarget", str(takes), "--single", str(single), "--interaction", str(duo), "--also-single"]):
+        subprocess.run([sys.executable, "-m", "maaip", *args], check=True, stdout=subprocess.DEVNULL)
+    return single, duo
+
+
+def progress_printer(label: str, every: int):
+    def show(m: dict) -> None:
+        it = int(m["iteration"])
+        if it % every == 0:
+            c = m.get("reward_control")
+            print(f"  [{label}] it {it:4d}  {m['time_total']:.2f} s/it  r_M {m['reward_motion']:.3f}  "
+                  f"r_I {m['reward_interaction']:.3f}  r_C {'-' if c is None else f'{c:.3f}'}  "
+                  f"w_C {m['w_control']:.2f}  len {m['episode_length'] or float('nan'):.0f}  "
+                  f"recv {m['damage_received']:.2f}  dealt {m['damage_dealt']:.2f}", flush=True)
+    return show
+
+
+def print_table(results: list[RunResult]) -> None:
+    r0 = results[0]
+    print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
+          "(mean ± std; an episode ends at the first fall)")
+    header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
+        + f"{'falls f0/f1':>14}"
+    print(header)
+    for r in results:
+        cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
+        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{r.falls[0]:>7}/{r.falls[1]}")
+
+
+def direction(results: list[RunResult]) -> list[tuple[str, bool]]:
+    """The paper's four comparisons: min received < imitation received, max dealt > imitation dealt."""
+    by = {r.control: r for r in results}
+    base, low, high = by["none"], by["damage-min"], by["damage-max"]
+    checks = []
+    for f in range(2):
+        checks.append((f"fighter {f}: damage-min received {low.received[f]:.1f} < imitation {base.received[f]:.1f}",
+                       low.received[f] < base.received[f]))
+        checks.append((f"fighter {f}: damage-max dealt {high.dealt[f]:.1f} > imitation {base.dealt[f]:.1f}",
+                       high.dealt[f] > base.dealt[f]))
+    return checks
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--work", type=Path, default=None, help="folder for datasets and runs (default: a temp folder)")
+    parser.add_argument("--raw", type=Path, default=ROOT / "raw_mocap", help="raw captures to ingest")
+    parser.add_argument("--single", type=Path, default=None, help="single-actor dataset (skips ingest/retarget)")
+    parser.add_argument("--interaction", type=Path, default=None, help="interaction dataset (with --single)")
+    parser.add_argument("--imitation-run", type=Path, default=None,
+                        help="continue this trained imitation-only run instead of training one")
+    parser.add_argument("--iterations", type=int, default=120, help="N: iterations of the shared imitation run")
+    parser.add_argument("--extra", type=int, default=60, help="M: iterations of each continuation")
+    parser.add_argument("--control-ramp", type=int, default=None,
+                        help="iterations over which the control reward ramps in (default: min(preset's, M/2))")
+    parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
+    parser.add_argument("--episodes", type=int, default=32)
+    parser.add_argument("--length", type=int, default=1200)
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (the same starts for every run)")
+    parser.add_argument("--out", type=Path, default=None, help="report folder (default: WORK/reports)")
+    parser.add_argument("--print-every", type=int, default=10)
+    args = parser.parse_args()
+    if (args.single is None) != (args.interaction is None):
+        parser.error("--single and --interaction go together")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.work or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        if args.single is not None:
+            demos = load_demonstrations(args.single, [args.interaction])
+        elif args.imitation_run is not None:
+            demos = None  # the datasets its checkpoint names
+        else:
+            single, duo = prepare_datasets(work, args.raw)
+            print(f"datasets: {single}, {duo} ({time.perf_counter() - t0:.0f} s)")
+            demos = load_demonstrations(single, [duo])
+
+        config = cpu_preset()
+        config.run.iterations = args.iterations
+        if args.envs:
+            config.run.n_envs = args.envs
+        config = config.validate()
+        ramp = args.control_ramp if args.control_ramp is not None else min(config.schedule.control_ramp,
+                                                                           max(1, args.extra // 2))
+        timings = {}
+        if args.imitation_run is not None:
+            imitation = args.imitation_run
+            source = resolve_resume(imitation)[1]
+            if source["config"]["reward"]["control"] != "none":
+                parser.error(f"{imitation} was trained with control {source['config']['reward']['control']!r}, "
+                             "not imitation only")
+            print(f"continuing {imitation} (iteration {source['iteration']}): 3 continuations x {args.extra} "
+                  f"(control ramp {ramp})", flush=True)
+            del source
+        else:
+            print(f"cpu preset, {config.run.n_envs} envs x horizon {config.run.horizon}; imitation run "
+                  f"{args.iterations} iterations, then 3 continuations x {args.extra} (control ramp {ramp})", flush=True)
+            t = time.perf_counter()
+            imitation = work / "imitation"
+            Trainer(config, demos, imitation, progress=progress_printer("imitation", args.print_every)).train()
+            timings["imitation"] = time.perf_counter() - t
+        runs = []
+        for control in CONTROLS:
+            t = time.perf_counter()
+            run = work / f"cont-{control}"
+            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp, demos=demos,
+                                         progress=progress_printer(control, args.print_every))
+            trainer.train()
+            timings[control] = time.perf_counter() - t
+            runs.append(run)
+        t = time.perf_counter()
+        results = evaluate_runs(runs, episodes=args.episodes, length=args.length, seed=args.seed)
+        timings["evaluation"] = time.perf_counter() - t
+        print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
+        files = write_damage_report(results, args.out or work / "reports")
+        print_table(results)
+        print("wrote " + ", ".join(str(p) for p in files.paths()))
+        checks = direction(results)
+        for text, ok in checks:
+            print(f"  {'yes' if ok else 'NO '}  {text}")
+        held = sum(ok for _, ok in checks)
+        print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold"
+              f" ({'holds for both fighters' if held == 4 else 'does not hold'})")
+
+
+if __name__ == "__main__":
+    main()

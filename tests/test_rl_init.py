@@ -1,0 +1,88 @@
+"""Continuations: a new run initialised from another run's checkpoint with a new control reward."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from maaip.rl.config import cpu_preset
+from maaip.rl.demos import load_demonstrations
+from maaip.rl.launch import build_continuation, continuation_config
+from maaip.rl.logging import read_metrics
+from maaip.rl.trainer import Trainer, TrainError, resolve_resume
+from test_rl_data import make_datasets
+from test_rl_trainer import _params, tiny_config
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory) -> tuple[Path, object]:
+    """A 2-iteration imitation-only run on tiny datasets."""
+    folder = tmp_path_factory.mktemp("init")
+    ds, duo = make_datasets(folder)
+    demos = load_demonstrations(ds, [duo])
+    Trainer(tiny_config(iterations=2), demos, folder / "imitation").train()
+    return folder / "imitation", demos
+
+
+def test_continuation_config_changes_only_reward_and_schedule() -> None:
+    base = cpu_preset()
+    config = continuation_config(base, 120, "damage-min", 30, control_ramp=10)
+    assert config.reward.control == "damage-min" and config.run.iterations == 150
+    assert (config.schedule.control_start, config.schedule.control_ramp) == (120, 10)
+    assert config.schedule.interaction_start == base.schedule.interaction_start
+    assert config.policy == base.policy and config.disc == base.disc and config.ppo == base.ppo
+    assert continuation_config(base, 5, "none", 0).schedule.control_ramp == base.schedule.control_ramp
+    with pytest.raises(TrainError, match="heading"):
+        continuation_config(base, 5, "heading", 1)
+
+
+def test_continuation_starts_from_the_checkpoint_and_switches_the_control_on(source, tmp_path: Path) -> None:
+    src, demos = source
+    before = sorted(p.name for p in (src / "checkpoints").iterdir())
+    trainer = build_continuation(src, tmp_path / "max", "damage-max", 2, control_ramp=2, demos=demos)
+    # Same networks, normalisers and discriminators as the checkpoint.
+    _, state = resolve_resume(src)
+    assert trainer.iteration == 2
+    for key, module in (("policy", trainer.policy), ("value", trainer.value), ("obs_normalizer", trainer.obs_normalizer)):
+        for name, tensor in module.state_dict().items():
+            assert torch.equal(tensor, state[key][name]), (key, name)
+    for disc, saved in zip(trainer.discs, state["discs"]):
+        for name, tensor in disc.state_dict().items():
+            assert torch.equal(tensor, saved[name])
+    trainer.train()
+    rows = read_metrics(tmp_path / "max")
+    assert [int(r["iteration"]) for r in rows] == [2, 3]
+    # The control reward ramps in from the checkpoint's iteration, with the control weights.
+    assert [r["w_control"] for r in rows] == pytest.approx([0.25, 0.5])
+    assert rows[0]["w_motion"] == pytest.approx(0.1)
+    assert resolve_resume(tmp_path / "max")[0].reward.control == "damage-max"
+    # The source run is only read.
+    assert sorted(p.name for p in (src / "checkpoints").iterdir()) == before
+    assert resolve_resume(src)[1]["iteration"] == 2
+
+
+def test_imitation_continuation_equals_resuming_the_source(source, tmp_path: Path) -> None:
+    src, demos = source
+    copy = tmp_path / "copy"
+    shutil.copytree(src, copy)
+    config, state = resolve_resume(copy)
+    resumed = Trainer(replace(config, run=replace(config.run, iterations=3)), demos, copy, resume_state=state)
+    resumed.train()
+    cont = build_continuation(src, tmp_path / "none", "none", 1, demos=demos)
+    cont.train()
+    for x, y in zip(_params(resumed), _params(cont)):
+        assert torch.equal(x, y)
+
+
+def test_continuation_refuses_its_own_or_a_used_folder(source, tmp_path: Path) -> None:
+    src, demos = source
+    with pytest.raises(TrainError, match="its own folder"):
+        build_continuation(src, src, "damage-min", 1, demos=demos)
+    used = tmp_path / "used"
+    shutil.copytree(src, used)
+    with pytest.raises(TrainError, match="already holds a run"):
+        build_continuation(src, used, "damage-min", 1, demos=demos)
