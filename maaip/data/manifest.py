@@ -53,14 +53,13 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from maaip.data.markersets import BUILTIN_NAMES
 from maaip.data.readers import normalize_units, normalize_up_axis
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, read_toml
 
 MANIFEST_NAME = "captures.toml"
 #: Capture formats by (lower-case) file extension.
@@ -272,13 +271,7 @@ def _parse_take(raw: Any, index: int, defaults: dict[str, Any], path: Path) -> T
 
 
 def _parse_manifest(path: Path) -> _Manifest:
-    try:
-        with open(path, "rb") as handle:
-            data = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise _fail(path, "", f"invalid TOML: {' '.join(str(exc).split())}") from None
-    except OSError as exc:
-        raise _fail(path, "", f"cannot read manifest: {exc.strerror or exc}") from None
+    data = read_toml(path, "manifest", ManifestError)
     unknown = sorted(data.keys() - _TOP_KEYS)
     if unknown:
         raise _fail(path, "", f"unknown key(s) {', '.join(unknown)} (allowed: version, [defaults], [[take]])")

@@ -29,13 +29,12 @@ to the set, the score is their harmonic mean ``2 c p / (c + p)``; a set matches 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, read_toml
 from maaip.sim.humanoid import BODY_NAMES
 
 #: A set matches only when at least this share of its required markers is present...
@@ -132,14 +131,7 @@ def _parse(data: dict, source: str) -> MarkerSet:
 
 
 def _load_file(path: Path) -> MarkerSet:
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise MaaipError(f"{path}: cannot read marker set ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MaaipError(f"{path}: invalid TOML: {exc}") from None
-    return _parse(data, str(path))
+    return _parse(read_toml(path, "marker set"), str(path))
 
 
 @lru_cache(maxsize=1)

@@ -6,12 +6,11 @@ with ``--config`` overrides the preset section by section (unknown keys are refu
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, read_toml
 
 CONTROL_TASKS = ("none", "damage-min", "damage-max", "heading")
 DISC_LOSSES = ("gail", "lsgan")
@@ -216,13 +215,7 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
 
 def load_toml(path: Path | str, base: TrainConfig | None = None) -> TrainConfig:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML ({exc})") from None
-    return from_dict(data, base, source=str(path))
+    return from_dict(read_toml(path, "config file", ConfigError), base, source=str(path))
 
 
 def _toml_value(value: Any) -> str:

@@ -21,7 +21,6 @@ so rest-pose conventions (T-pose, Bandai's +X rest pose) never matter.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
@@ -30,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.markersets import split_label
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, read_toml
 from maaip.sim.humanoid import BODY_NAMES
 
 BUILTIN_JOINT_MAPS: tuple[str, ...] = ("cmu", "bandai_namco", "generic")
@@ -90,14 +89,7 @@ def parse_joint_map(data: dict, source: str) -> JointMap:
 
 def load_joint_map_file(path: Path | str) -> JointMap:
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise MaaipError(f"{path}: cannot read joint map ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MaaipError(f"{path}: invalid TOML: {exc}") from None
-    return parse_joint_map(data, str(path))
+    return parse_joint_map(read_toml(path, "joint map"), str(path))
 
 
 @lru_cache(maxsize=1)
