@@ -20,7 +20,7 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 # The whole pipeline on the bundled sample (raw_mocap/, made by `maaip synth`); outputs in demo/,
-# rewritten on every run. About 10 minutes on 2 cores.
+# rewritten on every run. About 4 minutes on 2 cores (setup not counted).
 DEMO := demo
 DEMO_ITERATIONS ?= 120
 demo: setup
