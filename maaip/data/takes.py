@@ -131,7 +131,7 @@ def write_takes(path: Path | str, takes: list[Take], settings: dict[str, Any] | 
 def _dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
     array = np.asarray(array, dtype=np.float32)
     chunks = (min(len(array), 256), *array.shape[1:]) if len(array) else None
-    group.create_dataset(name, data=array, compression="gzip", compression_opts=4, chunks=chunks)
+    group.create_dataset(name, data=array, compression="gzip", compression_opts=1, chunks=chunks)
 
 
 def read_takes(path: Path | str) -> list[Take]:
