@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 
@@ -12,8 +13,6 @@ class MaaipError(Exception):
 def read_toml(path: Path | str, what: str, error: type[MaaipError] = MaaipError) -> dict:
     """Parse a TOML file; a missing, unreadable or malformed file is ``error`` with one line
     ``"<path>: cannot read <what> (<reason>)"`` or ``"<path>: invalid TOML: <parser message>"``."""
-    import tomllib
-
     path = Path(path)
     try:
         with open(path, "rb") as handle:

@@ -62,6 +62,8 @@ def _load(run: str | Path) -> TrainedPolicy:
 
 def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool) -> dict[str, np.ndarray]:
     """Run one episode per scene; sums per scene and fighter until its first end."""
+    if policy.heading and not heading:
+        raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
     config = EnvConfig(max_steps=length, reference_probability=0.0)
     env = FightEnv(episodes, seed=seed, config=config)
     n, f = env.n_envs, env.n_fighters
@@ -78,8 +80,6 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
         if policy.heading and targets is not None:
             yaw = root_yaw(env.body_states().quat[:, :, 0])
             heading_input = heading_in_local_frame(targets.directions, yaw)
-        elif policy.heading:
-            raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
         actions = policy.act(env.obs, deterministic=True, heading=heading_input)
         result = env.step(actions)
         weight = live[:, None]
