@@ -17,7 +17,8 @@ Solvers on the same clips, in the same run:
 
 Printed per solver and condition: mean and max marker RMSE (mm, against the *clean* markers),
 joint-angle error (deg, mean over hinges and frames), root error (mm), foot penetration (mm,
-max), actor-frames/s (torch on ``--threads`` threads; the machine has 2 cores). Goals: >= 1000
+max), actor-frames/s (torch on ``--threads`` threads; the machine has 2 cores; both solvers warmed
+up on a short clip first, the batched one timed as the median of ``--repeats`` runs). Goals: >= 1000
 actor-frames/s; marker RMSE <= 10 mm clean, <= 20 mm noisy; joint error <= 5 deg. The last
 line is the speed ratio batched / per-frame IK.
 """
@@ -78,6 +79,22 @@ def scores(qpos: np.ndarray, truth: np.ndarray, body: np.ndarray, local: np.ndar
             "foot_mm": float(1000 * foot_penetration(Pose.from_qpos(qpos)).max())}
 
 
+def bench_take(positions: list[np.ndarray], names: list[str]) -> Take:
+    """A two-actor take of marker positions (T, M, 3) per actor, already at 30 Hz."""
+    return Take("bench", ["bench"], [""], "synthetic", "markers", RATE, RATE, "qualisys_animation",
+                {a: ActorTake([f"{a}_{n}" for n in names], "qualisys_animation", [Clip(p.astype(np.float32), 0.0, RATE)])
+                 for a, p in zip("AB", positions)})
+
+
+def warm_up(body: np.ndarray, local: np.ndarray, pos: np.ndarray, truth0: np.ndarray, names: list[str],
+            threads: int) -> None:
+    """One short untimed run of each solver: first calls build caches and torch/MuJoCo state."""
+    retarget_take(bench_take([pos, pos + np.array([1.5, 0.0, 0.0])], names), RetargetSettings(threads=threads))
+    init = standing_qpos()
+    init[:7] = truth0[:7]
+    per_frame_ik(body, local, pos, init)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=20.0)
@@ -85,6 +102,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--baseline-frames", type=int, default=100000, help="frames per actor for the baseline")
     parser.add_argument("--no-contact", action="store_true", help="skip the two-actor refinement")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs of the batched solver (median)")
     args = parser.parse_args()
     truth = truth_motion(args.seconds, args.seed)
     n_actors, n_frames = truth.shape[:2]
@@ -97,13 +115,16 @@ def main() -> None:
     print(f"{'solver':14s} {'data':6s} {'RMSE mean':>10s} {'RMSE max':>9s} {'joint deg':>10s} {'root mm':>8s} "
           f"{'foot mm':>8s} {'frames/s':>9s}")
     rates = {}
+    warm_up(body[0], local[0], clean[0][:30], truth[0, 0], names, args.threads)
     for cond, pos in conditions.items():
-        take = Take("bench", ["bench"], [""], "synthetic", "markers", RATE, RATE, "qualisys_animation",
-                    {a: ActorTake([f"{a}_{n}" for n in names], "qualisys_animation", [Clip(p.astype(np.float32), 0.0, RATE)])
-                     for a, p in zip("AB", pos)})
-        t0 = time.perf_counter()
-        result = retarget_take(take, RetargetSettings(threads=args.threads, contact=not args.no_contact))
-        rate = n_actors * n_frames / (time.perf_counter() - t0)
+        take = bench_take(pos, names)
+        settings = RetargetSettings(threads=args.threads, contact=not args.no_contact)
+        seconds = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            result = retarget_take(take, settings)
+            seconds.append(time.perf_counter() - t0)
+        rate = n_actors * n_frames / float(np.median(seconds))
         rates.setdefault("batched", []).append(rate)
         fits = [result.actors[a][0].qpos for a in "AB"]
         s = [scores(q, t, b, lo, c) for q, t, b, lo, c in zip(fits, truth, body, local, clean)]

@@ -8,6 +8,7 @@ import torch
 
 from maaip.data.fk import (
     N_PARAMS,
+    Kinematics,
     body_points,
     forward_kinematics,
     forward_kinematics_qpos,
@@ -72,6 +73,21 @@ def test_point_jacobian_matches_mujoco_and_finite_differences() -> None:
     for m in range(6):
         mujoco.mj_jac(model, data, jacp, None, pts[0, m].numpy(), model.body(BODY_NAMES[int(body[m])]).id)
         np.testing.assert_allclose(jac[0, m, :, 6:].numpy(), jacp[:, 6:], atol=1e-9)
+
+
+def test_point_jacobian_takes_a_body_per_frame_and_point() -> None:
+    qpos = random_qpos(4, seed=3)
+    kin = forward_kinematics_qpos(qpos)
+    rng = np.random.default_rng(4)
+    body = torch.as_tensor(rng.integers(0, len(BODY_NAMES), (4, 5)))  # (T, k): differs per frame
+    local = torch.as_tensor(rng.normal(0, 0.05, (5, 3)))
+    pts = kin.pos[torch.arange(4)[:, None], body] + (kin.rot[torch.arange(4)[:, None], body] @ local[..., None])[..., 0]
+    jac = point_jacobian(kin, body, pts)
+    for t in range(4):
+        for m in range(5):
+            one = point_jacobian(Kinematics(kin.pos[t:t + 1], kin.rot[t:t + 1], kin.axis[t:t + 1],
+                                            kin.anchor[t:t + 1]), body[t, m:m + 1], pts[t:t + 1, m:m + 1])
+            np.testing.assert_allclose(jac[t, m].numpy(), one[0, 0].numpy(), atol=1e-12)
 
 
 def test_qpos_round_trip() -> None:

@@ -166,6 +166,22 @@ def test_two_actor_refinement_removes_interpenetration() -> None:
         assert f.errors["marker_rmse_mm"] < 40.0  # markers partly disagree with a contact-free pose
 
 
+def test_broad_phase_keeps_every_interpenetrating_pair() -> None:
+    from maaip.data.retarget.contact import GLOVE_TOLERANCE, candidate_pairs, pair_depths, swept_spheres
+
+    qa, qb = two_fighters()
+    kin_a, kin_b = forward_kinematics_qpos(qa), forward_kinematics_qpos(qb)
+    depth, _, _ = pair_depths(kin_a, kin_b)  # every pair, narrow phase
+    glove = torch.as_tensor(swept_spheres().glove)
+    raw = depth + torch.where(glove[:, None] | glove[None, :], GLOVE_TOLERANCE, 0.0).to(depth.dtype)
+    geom_a, geom_b = candidate_pairs(kin_a, kin_b)
+    kept = torch.zeros_like(raw[0], dtype=torch.bool)
+    kept[geom_a, geom_b] = True
+    assert bool((raw > 0).any()) and bool(kept.any()) and not bool(kept.all())  # it prunes, and has work
+    assert not bool(((raw > 0) & ~kept).any())
+    np.testing.assert_array_equal(penetration(qa, qb), raw.flatten(1).amax(1).clamp_min(0.0).numpy())
+
+
 # real captures ------------------------------------------------------------------------------
 def capture_take(path: Path, markerset: str, step: int = 1, stop: int | None = None,
                  actors: tuple[str, ...] = ()) -> Take:

@@ -187,8 +187,9 @@ def body_points(kin: Kinematics, body: torch.Tensor, local: torch.Tensor) -> tor
 
 def point_jacobian(kin: Kinematics, body: torch.Tensor, points: torch.Tensor,
                    scale: torch.Tensor | None = None) -> torch.Tensor:
-    """(..., M, 3, 34) Jacobian of world points (..., M, 3) fixed on bodies (M,), each point's
-    rows times ``scale`` (..., M) if given (residual weights, folded in at no extra cost).
+    """(..., M, 3, 34) Jacobian of world points (..., M, 3) fixed on bodies (M,) — or (..., M), a
+    body per frame and point — each point's rows times ``scale`` (..., M) if given (residual
+    weights, folded in at no extra cost).
 
     Columns: root translation (3), root world rotation increment (3), hinges (28). All three
     blocks are one batched product ``[−[x]×  I] · [[0, I, A], [I, [x_root]×, −(a × o)]]``
@@ -198,8 +199,8 @@ def point_jacobian(kin: Kinematics, body: torch.Tensor, points: torch.Tensor,
     tree = kinematic_tree()
     lead, n_points = points.shape[:-1], points.shape[-2]
     dtype, device = points.dtype, points.device
-    moves = torch.ones(n_points, N_PARAMS, dtype=dtype, device=device)
-    moves[:, 6:] = torch.as_tensor(tree.ancestors, device=device)[body].to(dtype)
+    moves = torch.ones(*body.shape, N_PARAMS, dtype=dtype, device=device)
+    moves[..., 6:] = torch.as_tensor(tree.ancestors, device=device)[body].to(dtype)
     batch = int(np.prod(points.shape[:-2])) if points.dim() > 2 else 1
     left = torch.empty(batch, n_points, 3, 6, dtype=dtype, device=device)
     left[..., :3] = -skew(points).reshape(batch, n_points, 3, 3)
@@ -213,7 +214,7 @@ def point_jacobian(kin: Kinematics, body: torch.Tensor, points: torch.Tensor,
     right[:, 3:, 3:6] = skew(kin.pos[..., 0, :]).reshape(batch, 3, 3)
     right[:, 3:, 6:] = -torch.linalg.cross(kin.axis, kin.anchor, dim=-1).transpose(-1, -2).reshape(batch, 3, N_ACTUATED)
     jac = torch.bmm(left.reshape(batch, n_points * 3, 6), right).reshape(*lead, 3, N_PARAMS)
-    jac *= moves[:, None, :]
+    jac *= moves[..., None, :]
     return jac
 
 

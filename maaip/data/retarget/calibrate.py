@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -57,6 +58,14 @@ class Calibration:
 
 def segment_pairs(body: np.ndarray, local: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Target pairs (P, 2) whose distance no pose changes, and their model lengths (P,)."""
+    body, local = np.asarray(body, dtype=np.int64), np.asarray(local, dtype=np.float64)
+    return _segment_pairs(body.tobytes(), local.tobytes(), len(body), seed)
+
+
+@lru_cache(maxsize=16)  # every actor with the same marker set asks the same question
+def _segment_pairs(body_bytes: bytes, local_bytes: bytes, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    body = np.frombuffer(body_bytes, dtype=np.int64).copy()
+    local = np.frombuffer(local_bytes, dtype=np.float64).reshape(n, 3).copy()
     rng = np.random.default_rng(seed)
     lo, hi = joint_ranges().T
     hinges = torch.as_tensor(rng.uniform(lo, hi, (N_POSE_SAMPLES, 28)), dtype=DTYPE)
@@ -67,7 +76,9 @@ def segment_pairs(body: np.ndarray, local: np.ndarray, seed: int = 0) -> tuple[n
     mean, std = d.mean(0), d.std(0)
     i, j = np.triu_indices(len(body), 1)
     keep = (mean[i, j] > MIN_SEGMENT) & (std[i, j] < INVARIANT_CV * mean[i, j])
-    return np.stack([i[keep], j[keep]], axis=1), mean[i, j][keep]
+    pairs, lengths = np.stack([i[keep], j[keep]], axis=1), mean[i, j][keep]
+    pairs.flags.writeable = lengths.flags.writeable = False  # cached: shared by every caller
+    return pairs, lengths
 
 
 def well_tracked(valid: np.ndarray, limit: int = N_CALIBRATION_FRAMES) -> np.ndarray:

@@ -29,6 +29,10 @@ from maaip.sim.humanoid import BODY_NAMES, humanoid_model
 GLOVE_TOLERANCE = 0.01  # m
 CONTACT_WEIGHT = 200.0
 PAIRS_PER_FRAME = 8
+#: Frames interpenetrating less than this (m, glove tolerance deducted) are left as they are.
+REFINE_DEPTH = 0.005
+#: Pairs farther apart than this (m) in every frame of a refinement are not tested in its solve.
+CANDIDATE_MARGIN = 0.08
 _SPHERE, _CAPSULE, _BOX = 2, 3, 6  # mujoco.mjtGeom values (maaip.data does not import mujoco)
 
 
@@ -112,88 +116,108 @@ def closest_points(p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: tor
 
 def pair_depths(kin_a: Kinematics, kin_b: Kinematics) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Depth − tolerance (T, G, G) of every geom pair, and the closest points on A and on B."""
+    g = len(swept_spheres().body)
+    geom_a, geom_b = torch.arange(g).repeat_interleave(g), torch.arange(g).repeat(g)
+    depth, ca, cb = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
+    n = depth.shape[0]
+    return depth.reshape(n, g, g), ca.reshape(n, g, g, 3), cb.reshape(n, g, g, 3)
+
+
+def listed_pair_depths(kin_a: Kinematics, kin_b: Kinematics, geom_a: torch.Tensor, geom_b: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`pair_depths` of the P listed pairs (geom_a[p] of A, geom_b[p] of B) only: (T, P), (T, P, 3) x 2."""
     geoms = swept_spheres()
     a0, a1 = world_segments(kin_a, geoms)
     b0, b1 = world_segments(kin_b, geoms)
-    ca, cb = closest_points(a0[:, :, None], a1[:, :, None], b0[:, None], b1[:, None])
+    ca, cb = closest_points(a0[:, geom_a], a1[:, geom_a], b0[:, geom_b], b1[:, geom_b])
     dist = torch.linalg.norm(ca - cb, dim=-1)
     radius = torch.as_tensor(geoms.radius, dtype=dist.dtype)
     glove = torch.as_tensor(geoms.glove)
-    tol = torch.where(glove[:, None] | glove[None, :], GLOVE_TOLERANCE, 0.0).to(dist.dtype)
-    return radius[:, None] + radius[None, :] - dist - tol, ca, cb
+    tol = torch.where(glove[geom_a] | glove[geom_b], GLOVE_TOLERANCE, 0.0).to(dist.dtype)
+    return radius[geom_a] + radius[geom_b] - dist - tol, ca, cb
+
+
+def candidate_pairs(kin_a: Kinematics, kin_b: Kinematics, margin: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Broad phase: the geom pairs (indices into A's and B's geoms) whose bounding spheres come
+    closer than ``margin`` in some frame. No other pair is deeper than −margin in any frame."""
+    geoms = swept_spheres()
+    a0, a1 = world_segments(kin_a, geoms)
+    b0, b1 = world_segments(kin_b, geoms)
+    bound = torch.as_tensor(np.linalg.norm(geoms.b - geoms.a, axis=1) / 2 + geoms.radius, dtype=a0.dtype)
+    gap = torch.cdist((a0 + a1) / 2, (b0 + b1) / 2) - bound[:, None] - bound[None, :]  # (T, G, G)
+    geom_a, geom_b = torch.nonzero((gap < margin).any(0), as_tuple=True)
+    return geom_a, geom_b
+
+
+def deepest(kin_a: Kinematics, kin_b: Kinematics, with_tolerance: bool) -> torch.Tensor:
+    """(T,) deepest interpenetration (m, ≥ 0) of two posed fighters over the broad phase's pairs;
+    ``with_tolerance``: the glove tolerance deducted."""
+    geom_a, geom_b = candidate_pairs(kin_a, kin_b)
+    if len(geom_a) == 0:
+        return torch.zeros(kin_a.pos.shape[0], dtype=kin_a.pos.dtype)
+    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
+    if not with_tolerance:
+        glove = torch.as_tensor(swept_spheres().glove)
+        depth = depth + torch.where(glove[geom_a] | glove[geom_b], GLOVE_TOLERANCE, 0.0).to(depth.dtype)
+    return depth.amax(1).clamp_min(0.0)
 
 
 def penetration(qpos_a: np.ndarray, qpos_b: np.ndarray, with_tolerance: bool = False) -> np.ndarray:
     """(T,) deepest geom interpenetration between two fighters (m, ≥ 0)."""
     from maaip.data.fk import forward_kinematics_qpos
 
-    depth, _, _ = pair_depths(forward_kinematics_qpos(qpos_a), forward_kinematics_qpos(qpos_b))
-    if not with_tolerance:
-        geoms = swept_spheres()
-        glove = torch.as_tensor(geoms.glove)
-        depth = depth + torch.where(glove[:, None] | glove[None, :], GLOVE_TOLERANCE, 0.0).to(depth.dtype)
-    return depth.flatten(1).amax(1).clamp_min(0.0).numpy()
+    return deepest(forward_kinematics_qpos(qpos_a), forward_kinematics_qpos(qpos_b), with_tolerance).numpy()
 
 
-def contact_residuals(other: Kinematics, weight: float = CONTACT_WEIGHT):
-    """An :data:`~maaip.data.retarget.solve.ExtraResiduals` hook: the deepest pairs against ``other``."""
+def contact_residuals(other: Kinematics, pairs: tuple[torch.Tensor, torch.Tensor], weight: float = CONTACT_WEIGHT):
+    """An :data:`~maaip.data.retarget.solve.ExtraResiduals` hook: the deepest of the candidate
+    ``pairs`` (:func:`candidate_pairs`) against ``other``."""
     geoms = swept_spheres()
     sw = float(np.sqrt(weight))
+    geom_a, geom_b = pairs
+    geom_body = torch.as_tensor(geoms.body)[geom_a]
 
     def hook(pose: Pose, kin: Kinematics, need_jac: bool):
         other_cast = Kinematics(*(t.to(kin.pos.dtype) for t in (other.pos, other.rot, other.axis, other.anchor)))
-        depth, ca, cb = pair_depths(kin, other_cast)
-        n_frames, g = depth.shape[0], depth.shape[1]
-        k = min(PAIRS_PER_FRAME, g * g)
-        top, idx = depth.flatten(1).topk(k, dim=1)
+        n_frames = kin.pos.shape[0]
+        if len(geom_a) == 0:
+            empty = torch.zeros(n_frames, 0, dtype=kin.pos.dtype)
+            return empty, (torch.zeros(n_frames, 0, 34, dtype=kin.pos.dtype) if need_jac else None)
+        depth, ca, cb = listed_pair_depths(kin, other_cast, geom_a, geom_b)
+        k = min(PAIRS_PER_FRAME, depth.shape[1])
+        top, idx = depth.topk(k, dim=1)
         active = top > 0
         r = sw * top.clamp_min(0.0)
         if not need_jac:
             return r, None
-        ia, ib = idx // g, idx % g
         frames = torch.arange(n_frames)[:, None]
-        pa, pb = ca[frames, ia, ib], cb[frames, ia, ib]  # (T, k, 3)
+        pa, pb = ca[frames, idx], cb[frames, idx]  # (T, k, 3)
         normal = pa - pb
         normal = normal / torch.linalg.norm(normal, dim=-1, keepdim=True).clamp_min(1e-9)
-        body = torch.as_tensor(geoms.body)[ia]  # (T, k) — point_jacobian takes one body per point
-        jac = _jacobian_varying_bodies(kin, body, pa)  # (T, k, 3, 34)
+        jac = point_jacobian(kin, geom_body[idx], pa)  # (T, k, 3, 34), a body per (frame, point)
         jd = -(normal[..., None] * jac).sum(-2)  # ∂depth/∂θ
         return r, sw * jd * active[..., None].to(jd.dtype)
 
     return hook
 
 
-def _jacobian_varying_bodies(kin: Kinematics, body: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """point_jacobian with a body per (frame, point): (T, k) bodies, (T, k, 3) points."""
-    n_frames, k = body.shape
-    out = torch.zeros(n_frames, k, 3, 34, dtype=points.dtype)
-    for b in torch.unique(body).tolist():
-        mask = body == b
-        if mask.any():
-            full = point_jacobian(kin, torch.full((k,), b, dtype=torch.long), points)
-            out = torch.where(mask[..., None, None], full, out)
-    return out
-
-
 def pose_penetration(pose_a: Pose, pose_b: Pose, with_tolerance: bool = True) -> torch.Tensor:
     """(T,) deepest interpenetration (m, ≥ 0) of two posed fighters (glove tolerance deducted)."""
-    depth, _, _ = pair_depths(pose_a.to(torch.float32).kinematics(), pose_b.to(torch.float32).kinematics())
-    if not with_tolerance:
-        glove = torch.as_tensor(swept_spheres().glove)
-        depth = depth + torch.where(glove[:, None] | glove[None, :], GLOVE_TOLERANCE, 0.0).to(depth.dtype)
-    return depth.flatten(1).amax(1).clamp_min(0.0)
+    return deepest(pose_a.to(torch.float32).kinematics(), pose_b.to(torch.float32).kinematics(), with_tolerance)
 
 
 def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Pose,
                 settings: FitSettings, rounds: int = 3, iterations: int = 6, margin: int = 2) -> tuple[Pose, Pose]:
     """Alternate A against fixed B and B against fixed A (module docstring).
 
-    Only frames that interpenetrate, and ``margin`` frames around them, are solved (frames
-    independent there: smoothness is off, the corrections are centimetres); after each solve
-    only those frames are checked again."""
+    Only frames that interpenetrate deeper than ``REFINE_DEPTH``, and ``margin`` frames around
+    them, are solved (frames independent there: smoothness is off, the corrections are
+    centimetres); after each solve only those frames are checked again. (On the synthetic
+    sparring take the first solve takes the deepest frame from 106 mm to 4 mm; chasing the
+    last millimetres tripled the refinement's cost.)"""
     free = FitSettings(**{**settings.__dict__, "smooth_root_pos": 0.0, "smooth_root_rot": 0.0, "smooth_hinges": 0.0})
     pose_a, pose_b = pose_a.clone(), pose_b.clone()
-    deep = (pose_penetration(pose_a, pose_b) > 0).numpy()
+    deep = (pose_penetration(pose_a, pose_b) > REFINE_DEPTH).numpy()
     for _ in range(rounds):
         for who in (0, 1):
             if not deep.any():
@@ -202,12 +226,14 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
             idx = torch.as_tensor(frames)
             mover, fixed = (pose_a, pose_b) if who == 0 else (pose_b, pose_a)
             targets = targets_a if who == 0 else targets_b
-            solver = Solver(free, contact_residuals(fixed.take(idx).kinematics()))
+            fixed_kin = fixed.take(idx).kinematics()
+            pairs = candidate_pairs(mover.take(idx).kinematics(), fixed_kin, CANDIDATE_MARGIN)
+            solver = Solver(free, contact_residuals(fixed_kin, pairs))
             moved = solver.solve(targets.subset(frames), mover.take(idx), iterations).pose
             mover.root_pos[idx], mover.root_rot[idx], mover.hinges[idx] = moved.root_pos, moved.root_rot, moved.hinges
-            deep[frames] = (pose_penetration(pose_a.take(idx), pose_b.take(idx)) > 0).numpy()
+            deep[frames] = (pose_penetration(pose_a.take(idx), pose_b.take(idx)) > REFINE_DEPTH).numpy()
     return pose_a, pose_b
 
 
-__all__ = ["GLOVE_TOLERANCE", "SweptSpheres", "closest_points", "contact_residuals", "penetration",
-           "pose_penetration", "refine_pair", "swept_spheres"]
+__all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
+           "deepest", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
