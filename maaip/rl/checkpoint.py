@@ -2,7 +2,10 @@
 
 A run folder holds ``checkpoints/last.pt`` (always the newest, complete) and periodic
 ``checkpoints/iter_NNNNNN.pt`` snapshots without the replay buffers (the oldest pruned
-beyond ``keep``). The state is a
+beyond ``keep``). Under torchrun every rank r > 0 also writes ``checkpoints/last.rank<r>.pt``,
+its own random streams, scenes and replay buffers (they differ between ranks), so that a
+resume with the same number of ranks continues exactly; on several machines each one keeps
+the shards of its own ranks in its run folder. The state is a
 plain dict of tensors and Python values (networks, optimisers, normalisers, replay buffers,
 torch / numpy RNG states, environment states, iteration, config), loaded with
 ``weights_only=False`` because it carries numpy RNG states: load only checkpoints you trust.
@@ -64,3 +67,31 @@ def load_checkpoint(path: Path | str, map_location: str = "cpu") -> dict[str, An
         return torch.load(path, map_location=map_location, weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
         raise CheckpointError(f"{path}: unreadable checkpoint ({exc})") from None
+
+
+def rank_state_path(run_dir: Path | str, rank: int) -> Path:
+    return checkpoint_dir(run_dir) / f"last.rank{rank}.pt"
+
+
+def write_rank_state(run_dir: Path | str, rank: int, iteration: int, state: dict[str, Any]) -> None:
+    """Atomically write rank ``rank``'s own state at ``iteration``."""
+    from maaip.data.takes import atomic_path
+
+    path = rank_state_path(run_dir, rank)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        torch.save({"format": "maaip-rank-state", "rank": rank, "iteration": iteration, **state}, tmp)
+
+
+def read_rank_state(run_dir: Path | str, rank: int, iteration: int) -> dict[str, Any] | None:
+    """Rank ``rank``'s shard if it exists and was written at ``iteration``, else None."""
+    path = rank_state_path(run_dir, rank)
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # noqa: BLE001 - an unreadable shard only costs exactness
+        return None
+    if state.get("format") != "maaip-rank-state" or state.get("iteration") != iteration or state.get("rank") != rank:
+        return None
+    return state

@@ -75,6 +75,16 @@ def any_rank(flag: bool) -> bool:
     return bool(t.item() > 0)
 
 
+def all_ranks(flag: bool) -> bool:
+    """True on every rank if ``flag`` is true on every rank."""
+    return not any_rank(not flag)
+
+
+def barrier() -> None:
+    if active():
+        dist.barrier()
+
+
 def average_gradients(modules: list[nn.Module]) -> None:
     """Average the gradients of ``modules`` over ranks with one flat all-reduce."""
     if not active():

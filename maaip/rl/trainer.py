@@ -31,7 +31,7 @@ import torch
 
 from maaip.errors import MaaipError
 from maaip.rl import distributed as dist_utils
-from maaip.rl.checkpoint import save_checkpoint
+from maaip.rl.checkpoint import read_rank_state, save_checkpoint, write_rank_state
 from maaip.rl.config import TrainConfig, from_dict, save_toml, to_dict
 from maaip.rl.demos import FULL_SIZE, SELF_SIZE, Demonstrations
 from maaip.rl.discriminator import Discriminator, discriminator_loss, disc_reward
@@ -405,8 +405,21 @@ class Trainer:
         )
 
     # --------------------------------------------------------------- state
-    def state_dict(self) -> dict:
+    def rank_state(self) -> dict:
+        """What differs between ranks: RNG streams, scenes, episode counters, replay buffers."""
         qpos, qvel = self.env.fighter_states()
+        return {
+            "replays": [r.state_dict() for r in self.replays],
+            "rng": {"torch_generator": self.generator.get_state(), "torch_global": torch.get_rng_state(),
+                    "numpy": self.rng.bit_generator.state, "env": self.env.rng.bit_generator.state},
+            "env": {"qpos": qpos, "qvel": qvel, "episode_length": self.env.episode_length.copy(),
+                    "episode_received": self.env.episode_received.copy(), "episode_dealt": self.env.episode_dealt.copy(),
+                    "falls": self.env.falls.copy(), "blowups": self.env.blowups},
+            "episode_return": self.episode_return.copy(), "heading_directions": self.targets.directions.copy(),
+        }
+
+    def state_dict(self) -> dict:
+        """The full state: what all ranks share, and this rank's :meth:`rank_state` (rank 0's in last.pt)."""
         return {
             "format": "maaip-train-checkpoint", "version": 1,
             "config": to_dict(self.config), "iteration": self.iteration, "agent_steps": self.agent_steps,
@@ -417,13 +430,7 @@ class Trainer:
             "obs_normalizer": self.obs_normalizer.state_dict(), "value_normalizer": self.value_normalizer.state_dict(),
             "discs": [d.state_dict() for d in self.discs],
             "disc_optimizers": [o.state_dict() for o in self.disc_optimizers],
-            "ppo": self.ppo.state_dict(), "replays": [r.state_dict() for r in self.replays],
-            "rng": {"torch_generator": self.generator.get_state(), "torch_global": torch.get_rng_state(),
-                    "numpy": self.rng.bit_generator.state, "env": self.env.rng.bit_generator.state},
-            "env": {"qpos": qpos, "qvel": qvel, "episode_length": self.env.episode_length.copy(),
-                    "episode_received": self.env.episode_received.copy(), "episode_dealt": self.env.episode_dealt.copy(),
-                    "falls": self.env.falls.copy(), "blowups": self.env.blowups},
-            "episode_return": self.episode_return.copy(), "heading_directions": self.targets.directions.copy(),
+            "ppo": self.ppo.state_dict(), **self.rank_state(),
         }
 
     def _load_state(self, state: dict) -> None:
@@ -438,25 +445,40 @@ class Trainer:
         for o, s in zip(self.disc_optimizers, state["disc_optimizers"]):
             o.load_state_dict(s)
         self.ppo.load_state_dict(state["ppo"])
-        for r, s in zip(self.replays, state["replays"] or [None] * len(self.replays)):
-            if s is not None:
-                r.load_state_dict(s)
         self.iteration = int(state["iteration"])
         self.agent_steps = int(state["agent_steps"])
-        self.episode_return = state["episode_return"].copy()
-        self.targets.directions = state["heading_directions"].copy()
-        if self.dist.world_size == state.get("world_size", 1) == 1:
-            # Exact continuation; with several ranks the other ranks' streams are not stored.
-            self.generator.set_state(state["rng"]["torch_generator"])
-            torch.set_rng_state(state["rng"]["torch_global"])
-            self.rng.bit_generator.state = state["rng"]["numpy"]
-            self.env.rng.bit_generator.state = state["rng"]["env"]
-            env = state["env"]
-            self._reseat(env["qpos"], env["qvel"], env["episode_length"], env["episode_received"], env["episode_dealt"])
-            self.env.falls[:] = env["falls"]
-            self.env.blowups = int(env["blowups"])
-        else:
+        local = state if self.dist.rank == 0 else read_rank_state(self.run_dir, self.dist.rank, self.iteration)
+        exact = state.get("world_size", 1) == self.dist.world_size and local is not None
+        if not dist_utils.all_ranks(exact):
+            # Another rank count, or a rank's shard missing / from another iteration: fresh streams
+            # and scenes per rank (the networks and the iteration still continue).
+            if self.dist.is_main:
+                print(f"resume: the checkpoint was written by {state.get('world_size', 1)} rank(s), this run has "
+                      f"{self.dist.world_size}; every rank continues with fresh random streams and scenes "
+                      f"(not an exact continuation)", flush=True)
             self.generator.manual_seed(_seed_for(self.config.run.seed + self.iteration, self.dist.rank, 1))
+            fresh = np.random.default_rng(_seed_for(self.config.run.seed + self.iteration, self.dist.rank, 2))
+            self.rng.bit_generator.state = fresh.bit_generator.state
+            if self.dist.rank == 0:  # rank 0's replay buffers are as good a start as any
+                self._load_replays(state["replays"])
+            return
+        assert local is not None
+        self._load_replays(local["replays"])
+        self.episode_return = local["episode_return"].copy()
+        self.targets.directions = local["heading_directions"].copy()
+        self.generator.set_state(local["rng"]["torch_generator"])
+        torch.set_rng_state(local["rng"]["torch_global"])
+        self.rng.bit_generator.state = local["rng"]["numpy"]
+        self.env.rng.bit_generator.state = local["rng"]["env"]
+        env = local["env"]
+        self._reseat(env["qpos"], env["qvel"], env["episode_length"], env["episode_received"], env["episode_dealt"])
+        self.env.falls[:] = env["falls"]
+        self.env.blowups = int(env["blowups"])
+
+    def _load_replays(self, states: list | None) -> None:
+        for r, s in zip(self.replays, states or [None] * len(self.replays)):
+            if s is not None:
+                r.load_state_dict(s)
 
     def _reseat(self, qpos: np.ndarray, qvel: np.ndarray, length: np.ndarray, received: np.ndarray,
                 dealt: np.ndarray) -> None:
@@ -472,6 +494,12 @@ class Trainer:
                      self.env.episode_dealt.copy())
 
     def save(self, periodic: bool) -> Path | None:
+        """Every rank > 0 writes its :meth:`rank_state` shard, then rank 0 the full checkpoint
+        (a collective: all ranks call it). Returns last.pt's path on rank 0."""
+        if self.dist.world_size > 1:
+            if not self.dist.is_main:
+                write_rank_state(self.run_dir, self.dist.rank, self.iteration, self.rank_state())
+            dist_utils.barrier()  # shards complete before last.pt names their iteration
         if not self.dist.is_main:
             return None
         return save_checkpoint(self.run_dir, self.state_dict(), self.iteration, periodic, self.config.run.keep_checkpoints)
