@@ -3,8 +3,14 @@ datasets (made from ``raw_mocap/`` by ``maaip ingest`` + ``maaip retarget``) and
 the first and the last iterations, mean episode length, fall rate, discriminator rewards
 (D^M, D^I_0, D^I_1), mean distance between the fighters and the discriminators' accuracy on
 agent samples. Imitation learning should lengthen episodes, lower the fall rate and raise
-the discriminator rewards; the figure (last line) is the ratio of final to initial mean
-episode length.
+the discriminator rewards.
+
+The discriminator rewards logged during training come from discriminators that train along:
+at iteration 0 they are untrained (every sample scores about the same), later they are sharp,
+so first-vs-last compares two different judges. The fair comparison is also printed: the
+*final* discriminators score rollouts of the iteration-0 policy and of the final policy, in
+the same seeded scenes (random starts, no reference states, sampled actions as in training).
+The figure (last line) is the ratio of final to initial mean episode length.
 
     .venv/bin/python bench/learn.py --single ds.h5 --interaction duo.h5 [--minutes 20]
 """
@@ -16,6 +22,13 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
+import torch
+
+from maaip.eval.rollout import collect_rollout
+from maaip.rl.demos import SELF_SIZE
+from maaip.rl.discriminator import disc_reward
+from maaip.rl.inference import load_policy
 from maaip.rl.launch import TrainOptions, build_trainer, format_progress
 
 KEYS = ("episode_length", "fall_rate", "return_mean", "dm_reward", "di0_reward", "di1_reward",
@@ -27,6 +40,35 @@ def mean_of(rows: list[dict], key: str) -> float:
     return sum(values) / len(values) if values else float("nan")
 
 
+@torch.no_grad()
+def judged_by_final_discriminators(trainer, policy_path: Path, n_envs: int, steps: int, seed: int) -> dict:
+    """Rewards of the trainer's (final) D^M, D^I_0, D^I_1 on a rollout of the policy at
+    ``policy_path``, with its episode length, fall rate and fighter distance."""
+    policy = load_policy(policy_path)
+    generator = torch.Generator().manual_seed(seed)
+    record = collect_rollout(lambda obs: policy.act(obs, deterministic=False, generator=generator), n_envs, steps,
+                             seed=seed)
+    keep = ~record.blowup  # (T, E)
+    obs, nxt = torch.from_numpy(record.obs[keep]), torch.from_numpy(record.next_obs[keep])  # (N, F, 274)
+    motion = torch.cat([obs[..., :SELF_SIZE], nxt[..., :SELF_SIZE]], dim=-1)
+    kind, scale = trainer.config.disc.loss, trainer.config.disc.reward_scale
+    out = {"dm_reward": float(disc_reward(trainer.discs[0](motion), kind, scale).mean())}
+    for i in range(2):
+        x = torch.cat([obs[:, i], nxt[:, i, :SELF_SIZE]], dim=-1)
+        out[f"di{i}_reward"] = float(disc_reward(trainer.discs[1 + i](x), kind, scale).mean())
+    lengths = []  # of the episodes that ended within the rollout
+    for e in range(n_envs):
+        ends = np.flatnonzero(record.done[:, e])
+        lengths.extend(ends - np.r_[0, ends[:-1] + 1] + 1)
+    falls = (record.done & record.fallen.any(-1) & ~record.blowup).sum()
+    out["ended_episode_length"] = float(np.mean(lengths)) if lengths else float("nan")
+    out["fall_rate"] = float(falls / max(len(lengths), 1))
+    out["falls_per_minute"] = float(falls / (record.done.size / record.rate / 60.0))
+    out["fighter_distance"] = float(np.linalg.norm(record.root_pos[:, :, 0, :2] - record.root_pos[:, :, 1, :2],
+                                                   axis=-1).mean())
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--single", required=True)
@@ -36,6 +78,8 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=5, help="iterations averaged at each end")
     parser.add_argument("--config", default=None, help="TOML overrides of the cpu preset")
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--judge-envs", type=int, default=16, help="scenes of each judged rollout")
+    parser.add_argument("--judge-steps", type=int, default=300, help="policy steps of each judged rollout")
     args = parser.parse_args()
 
     out = args.out or str(Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S"))
@@ -54,6 +98,8 @@ def main() -> None:
                         out=out, iterations=10**9)
     trainer = build_trainer(opts, progress)
     holder["trainer"] = trainer
+    initial = Path(out) / "initial.pt"  # the iteration-0 policy, to be judged at the end
+    torch.save(trainer.state_dict(), initial)
     trainer.train()
     w = min(args.window, max(1, len(rows) // 2))
     first, last = rows[:w], rows[-w:]
@@ -61,6 +107,12 @@ def main() -> None:
     print(f"{'metric':<18}{'first ' + str(w):>12}{'last ' + str(w):>12}")
     for key in KEYS:
         print(f"{key:<18}{mean_of(first, key):>12.3f}{mean_of(last, key):>12.3f}")
+    judged = {name: judged_by_final_discriminators(trainer, path, args.judge_envs, args.judge_steps, seed=1234)
+              for name, path in (("iteration 0", initial), ("final", Path(out)))}
+    print(f"\nfinal discriminators on {args.judge_envs} scenes x {args.judge_steps} steps of each policy:")
+    print(f"{'metric':<22}{'iteration 0':>12}{'final':>12}")
+    for key in judged["final"]:
+        print(f"{key:<22}{judged['iteration 0'][key]:>12.3f}{judged['final'][key]:>12.3f}")
     print(f"episode length ratio last/first: {mean_of(last, 'episode_length') / mean_of(first, 'episode_length'):.2f}")
 
 

@@ -55,6 +55,17 @@ def test_shifted_rollouts_score_clearly_worse(modes, data) -> None:
     assert accuracy > 0.9
 
 
+def test_finer_classifier_readings_order_policies_the_mlp_cannot(modes, data) -> None:
+    x, _ = data
+    same, _ = _draw(modes, np.arange(CLIPS), seed=2)
+    far, farther = (classifier_accuracy(same + shift, x) for shift in (3.0, 6.0))
+    assert far.accuracy == farther.accuracy == 1.0  # the MLP is saturated on both...
+    assert farther.log_loss < far.log_loss < np.log(2)  # ...its held-out log-loss is not
+    near = classifier_accuracy(same, x)
+    assert near.linear_accuracy == pytest.approx(0.5, abs=0.07)
+    assert classifier_accuracy(same + 0.3, x).linear_accuracy > near.linear_accuracy + 0.1
+
+
 def test_mode_collapse_shows_in_coverage(modes, data) -> None:
     collapsed, _ = _draw(modes, [0, 1] * (CLIPS // 2), seed=3)  # only two of eight styles
     x, clip_index = data

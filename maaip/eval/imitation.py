@@ -16,7 +16,11 @@ feature that is almost constant in the data from turning tiny differences into h
    1.0: rollouts are as close to the data as held-out data is; larger is worse.
 2. Classifier two-sample test: a fresh MLP is trained to tell rollout (label 1) from dataset
    (label 0) transitions, on equal numbers of each; its accuracy on held-out samples is the
-   score. 0.5: indistinguishable; 1.0: always told apart.
+   score. 0.5: indistinguishable; 1.0: always told apart. Far from the data (early in
+   training) the MLP separates every policy perfectly, so two finer readings come with it:
+   the held-out log-loss (nats; ln 2 = 0.693 at chance, lower = told apart more
+   confidently) and the same test with a linear probe (logistic regression), which stays
+   below 1.0 longer.
 3. Coverage: every rollout transition votes for the clip of its nearest dataset transition;
    a rollout segment (``segment`` consecutive steps of one fighter in one episode) goes to
    the clip most of its transitions voted for; coverage = distinct clips won / clips in the
@@ -160,6 +164,9 @@ class ClassifierScore:
     accuracy: float  # held-out accuracy; 0.5 = indistinguishable
     n_train: int
     n_test: int
+    log_loss: float = float("nan")  # held-out binary cross-entropy (nats); ln 2 = chance
+    linear_accuracy: float = float("nan")  # the same test with a logistic-regression probe
+    linear_log_loss: float = float("nan")
 
 
 def classifier_accuracy(
@@ -200,20 +207,27 @@ def classifier_accuracy(
     # Small matrices: one thread is as fast, and immune to other processes holding the cores.
     torch.set_num_threads(1)
     try:
-        return _train_and_test(x_train, t_train, x_test, y_test, hidden, epochs, learning_rate, weight_decay, seed)
+        mlp = _train_and_test(x_train, t_train, x_test, y_test, hidden, epochs, learning_rate, weight_decay, seed)
+        linear = _train_and_test(x_train, t_train, x_test, y_test, 0, epochs, learning_rate, weight_decay, seed)
     finally:
         torch.set_num_threads(threads)
+    return ClassifierScore(mlp[0], len(x_train), len(x_test), mlp[1], linear[0], linear[1])
 
 
 def _train_and_test(x_train: torch.Tensor, t_train: torch.Tensor, x_test: torch.Tensor, y_test: np.ndarray,
-                    hidden: int, epochs: int, learning_rate: float, weight_decay: float, seed: int) -> ClassifierScore:
+                    hidden: int, epochs: int, learning_rate: float, weight_decay: float, seed: int
+                    ) -> tuple[float, float]:
+    """Held-out accuracy and log-loss of a classifier fitted full-batch (hidden 0: logistic regression)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        net = torch.nn.Sequential(
-            torch.nn.Linear(x_train.shape[1], hidden), torch.nn.ReLU(),
-            torch.nn.Linear(hidden, hidden), torch.nn.ReLU(),
-            torch.nn.Linear(hidden, 1),
-        )
+        if hidden > 0:
+            net = torch.nn.Sequential(
+                torch.nn.Linear(x_train.shape[1], hidden), torch.nn.ReLU(),
+                torch.nn.Linear(hidden, hidden), torch.nn.ReLU(),
+                torch.nn.Linear(hidden, 1),
+            )
+        else:
+            net = torch.nn.Sequential(torch.nn.Linear(x_train.shape[1], 1))
         optimiser = torch.optim.Adam(net.parameters(), lr=learning_rate, weight_decay=weight_decay)
         loss_fn = torch.nn.BCEWithLogitsLoss()
         for _ in range(epochs):
@@ -222,8 +236,10 @@ def _train_and_test(x_train: torch.Tensor, t_train: torch.Tensor, x_test: torch.
             loss.backward()
             optimiser.step()
         with torch.no_grad():
-            predicted = (net(x_test).squeeze(1) > 0).numpy()
-    return ClassifierScore(float((predicted == y_test.astype(bool)).mean()), len(x_train), len(x_test))
+            logits = net(x_test).squeeze(1)
+            held_out = float(loss_fn(logits, torch.as_tensor(y_test, dtype=torch.float32)))
+            predicted = (logits > 0).numpy()
+    return float((predicted == y_test.astype(bool)).mean()), held_out
 
 
 # ---------------------------------------------------------------------------- 3. coverage
