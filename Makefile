@@ -4,9 +4,22 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test demo bench clean
+.PHONY: setup gl-libs test demo bench clean
 
-setup: $(STAMP)
+setup: $(STAMP) gl-libs
+
+# System OpenGL for headless rendering (`maaip render`, the demo's video): EGL, and OSMesa as
+# the software fallback. Installed from Debian/Ubuntu packages when missing and we are root;
+# otherwise a note (nothing else needs them).
+GL_PACKAGES := libegl1 libgl1-mesa-dri libosmesa6
+gl-libs:
+	@if ldconfig -p | grep -q libEGL.so && ldconfig -p | grep -q libOSMesa; then :; \
+	elif command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  echo "installing $(GL_PACKAGES) (headless OpenGL for maaip render)"; \
+	  DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -q $(GL_PACKAGES) >/dev/null 2>&1 \
+	  || (timeout 300 apt-get update -q >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -q $(GL_PACKAGES) >/dev/null 2>&1) \
+	  || echo "warning: could not install $(GL_PACKAGES); maaip render needs EGL or OSMesa"; \
+	else echo "note: maaip render needs $(GL_PACKAGES) (sudo apt-get install $(GL_PACKAGES))"; fi
 
 # torch first, pinned to the CPU build that lies on this disk, so pip never pulls a CUDA build.
 $(STAMP): pyproject.toml

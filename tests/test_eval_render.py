@@ -89,3 +89,27 @@ def test_bad_inputs_are_one_line_errors(tmp_path) -> None:
     with pytest.raises(RenderError, match="even"):
         render_states(_two_fighters(1), tmp_path / "x.mp4", width=101)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not __import__("ctypes.util").util.find_library("OSMesa"),
+                    reason="libOSMesa is not installed (make setup installs libosmesa6 where it may)")
+def test_osmesa_software_fallback_renders_both_fighters(tmp_path) -> None:
+    # The GL backend is fixed per process, so the fallback runs in a fresh interpreter.
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np, maaip.eval.render as r\n"
+        "from maaip.sim.scene import build_scene\n"
+        "assert r.GL_BACKEND == 'osmesa', r.GL_BACKEND\n"
+        "s = build_scene(2, 1.5)\n"
+        "q = np.repeat(s.default_qpos()[s.qpos_index][None], 2, axis=0)\n"
+        f"np.save({str(tmp_path / 'frame.npy')!r}, list(r.iter_frames(q, width={W}, height={H}))[-1])\n"
+    )
+    env = {**__import__("os").environ, "MUJOCO_GL": "osmesa"}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    frame = np.load(tmp_path / "frame.npy")
+    assert frame.std() > 20, "frame is blank"
+    masks = _pixels(frame)
+    assert masks["blue"].sum() > 150 and masks["orange"].sum() > 150

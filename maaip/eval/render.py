@@ -52,7 +52,9 @@ def _choose_gl_backend() -> str:
 GL_BACKEND = _choose_gl_backend()
 os.environ.setdefault("MUJOCO_GL", GL_BACKEND)
 if GL_BACKEND in ("egl", "osmesa"):
-    os.environ.setdefault("PYOPENGL_PLATFORM", GL_BACKEND)
+    # mujoco refuses a PYOPENGL_PLATFORM that names the other backend (e.g. one inherited from a
+    # parent process that chose EGL), so it follows the backend chosen here.
+    os.environ["PYOPENGL_PLATFORM"] = GL_BACKEND
 
 import mujoco  # noqa: E402  (after MUJOCO_GL is set)
 import numpy as np  # noqa: E402
