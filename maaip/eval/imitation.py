@@ -19,8 +19,12 @@ feature that is almost constant in the data from turning tiny differences into h
    score. 0.5: indistinguishable; 1.0: always told apart. Far from the data (early in
    training) the MLP separates every policy perfectly, so two finer readings come with it:
    the held-out log-loss (nats; ln 2 = 0.693 at chance, lower = told apart more
-   confidently) and the same test with a linear probe (logistic regression), which stays
-   below 1.0 longer.
+   confidently) and a linear probe: logistic regression on the projections onto the
+   dataset's ``probe_components`` (8) principal components (of the standardised features).
+   On all ~450 features any two samples of a few thousand are linearly separable
+   (dimension > samples / 2), so only the low-dimensional probe stays graded: measured on
+   the bundled sample, it read 0.997 for an untrained policy and 0.83-0.84 for trained
+   ones, where the MLP read 1.0 for all three.
 3. Coverage: every rollout transition votes for the clip of its nearest dataset transition;
    a rollout segment (``segment`` consecutive steps of one fighter in one episode) goes to
    the clip most of its transitions voted for; coverage = distinct clips won / clips in the
@@ -165,7 +169,7 @@ class ClassifierScore:
     n_train: int
     n_test: int
     log_loss: float = float("nan")  # held-out binary cross-entropy (nats); ln 2 = chance
-    linear_accuracy: float = float("nan")  # the same test with a logistic-regression probe
+    linear_accuracy: float = float("nan")  # logistic regression on the data's principal components
     linear_log_loss: float = float("nan")
 
 
@@ -179,9 +183,11 @@ def classifier_accuracy(
     weight_decay: float = 1e-4,
     test_fraction: float = 0.3,
     max_samples: int = 2048,
+    probe_components: int = 8,
     seed: int = 0,
 ) -> ClassifierScore:
-    """Score 2 of the module doc: a 2-hidden-layer MLP (ReLU), full-batch Adam, BCE loss.
+    """Score 2 of the module doc: a 2-hidden-layer MLP (ReLU), full-batch Adam, BCE loss, and
+    the linear probe on the dataset's first ``probe_components`` principal components.
 
     n = min(len(rollout), len(dataset), max_samples) samples are drawn from each side; a
     stratified ``test_fraction`` of them is held out; inputs are standardised with the
@@ -206,12 +212,27 @@ def classifier_accuracy(
     threads = torch.get_num_threads()
     # Small matrices: one thread is as fast, and immune to other processes holding the cores.
     torch.set_num_threads(1)
+    basis = principal_axes(dataset, probe_components)
+    d_mean, d_std = standardizer(dataset)
+    p_train, p_test = (((x - d_mean) / d_std) @ basis for x in (train, test))
+    p_mean, p_std = standardizer(p_train)
+    p_train_t = torch.as_tensor((p_train - p_mean) / p_std, dtype=torch.float32)
+    p_test_t = torch.as_tensor((p_test - p_mean) / p_std, dtype=torch.float32)
     try:
         mlp = _train_and_test(x_train, t_train, x_test, y_test, hidden, epochs, learning_rate, weight_decay, seed)
-        linear = _train_and_test(x_train, t_train, x_test, y_test, 0, epochs, learning_rate, weight_decay, seed)
+        linear = _train_and_test(p_train_t, t_train, p_test_t, y_test, 0, epochs, learning_rate, weight_decay, seed)
     finally:
         torch.set_num_threads(threads)
     return ClassifierScore(mlp[0], len(x_train), len(x_test), mlp[1], linear[0], linear[1])
+
+
+def principal_axes(dataset: np.ndarray, k: int, max_rows: int = 20000) -> np.ndarray:
+    """(D, k') the first k' = min(k, D) principal axes of the standardised dataset."""
+    mean, std = standardizer(dataset)
+    rows = dataset if len(dataset) <= max_rows else dataset[np.linspace(0, len(dataset) - 1, max_rows).astype(int)]
+    z = (rows - mean) / std
+    _, _, vt = np.linalg.svd(z - z.mean(0), full_matrices=False)
+    return vt[:min(k, vt.shape[0])].T
 
 
 def _train_and_test(x_train: torch.Tensor, t_train: torch.Tensor, x_test: torch.Tensor, y_test: np.ndarray,
