@@ -33,7 +33,7 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 # The whole pipeline on the bundled sample (raw_mocap/, made by `maaip synth`); outputs in demo/,
-# rewritten on every run. About 4 minutes on 2 cores (setup not counted).
+# rewritten on every run. 2-4 minutes on 2 cores (setup not counted; measured 1 m 46 s on a quiet machine).
 DEMO := demo
 DEMO_ITERATIONS ?= 120
 demo: setup
