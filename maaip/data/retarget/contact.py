@@ -6,8 +6,9 @@ size as radius. For geoms i of actor A and j of actor B, with closest segment po
 
     depth_ij = r_i + r_j − |c_i − c_j|
 
-and the refinement adds the residual √w_c · max(0, depth_ij − tol_ij) for the deepest pairs of
-each frame (``PAIRS_PER_FRAME``). ``tol`` is 0, except for pairs with a glove (the hand
+and the refinement adds the residual √w_c · max(0, depth_ij − tol_ij − allowance_t) for the
+deepest pairs of each frame (``PAIRS_PER_FRAME``; allowance_t is half the frame's depth in the
+first solve, so that both actors move, and 0 after). ``tol`` is 0, except for pairs with a glove (the hand
 spheres): those may overlap ``GLOVE_TOLERANCE`` — a punch that lands stays a touch, it is not
 pushed off its target, only kept from sinking in. Jacobian (closest points held fixed):
 ∂depth/∂θ_A = −nᵀ J_A(c_i), n = (c_i − c_j)/|c_i − c_j|. The two actors are refined in turn
@@ -169,9 +170,11 @@ def penetration(qpos_a: np.ndarray, qpos_b: np.ndarray, with_tolerance: bool = F
     return deepest(forward_kinematics_qpos(qpos_a), forward_kinematics_qpos(qpos_b), with_tolerance).numpy()
 
 
-def contact_residuals(other: Kinematics, pairs: tuple[torch.Tensor, torch.Tensor], weight: float = CONTACT_WEIGHT):
+def contact_residuals(other: Kinematics, pairs: tuple[torch.Tensor, torch.Tensor], weight: float = CONTACT_WEIGHT,
+                      allowance: torch.Tensor | None = None):
     """An :data:`~maaip.data.retarget.solve.ExtraResiduals` hook: the deepest of the candidate
-    ``pairs`` (:func:`candidate_pairs`) against ``other``."""
+    ``pairs`` (:func:`candidate_pairs`) against ``other``; ``allowance`` (T,): depth (m) each
+    frame may keep (the share of the correction left to the other actor)."""
     geoms = swept_spheres()
     sw = float(np.sqrt(weight))
     geom_a, geom_b = pairs
@@ -186,6 +189,8 @@ def contact_residuals(other: Kinematics, pairs: tuple[torch.Tensor, torch.Tensor
         depth, ca, cb = listed_pair_depths(kin, other_cast, geom_a, geom_b)
         k = min(PAIRS_PER_FRAME, depth.shape[1])
         top, idx = depth.topk(k, dim=1)
+        if allowance is not None:
+            top = top - allowance.to(top.dtype)[:, None]
         active = top > 0
         r = sw * top.clamp_min(0.0)
         if not need_jac:
@@ -208,7 +213,9 @@ def pose_penetration(pose_a: Pose, pose_b: Pose, with_tolerance: bool = True) ->
 
 def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Pose,
                 settings: FitSettings, rounds: int = 3, iterations: int = 6, margin: int = 2) -> tuple[Pose, Pose]:
-    """Alternate A against fixed B and B against fixed A (module docstring).
+    """Alternate A against fixed B and B against fixed A (module docstring). The first solve
+    removes only half of each frame's depth, so that both actors share the correction (and
+    its cost in marker residual) instead of A taking all of it.
 
     Only frames that interpenetrate deeper than ``REFINE_DEPTH``, and ``margin`` frames around
     them, are solved (frames independent there: smoothness is off, the corrections are
@@ -217,8 +224,9 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
     last millimetres tripled the refinement's cost.)"""
     free = FitSettings(**{**settings.__dict__, "smooth_root_pos": 0.0, "smooth_root_rot": 0.0, "smooth_hinges": 0.0})
     pose_a, pose_b = pose_a.clone(), pose_b.clone()
-    deep = (pose_penetration(pose_a, pose_b) > REFINE_DEPTH).numpy()
-    for _ in range(rounds):
+    depth = pose_penetration(pose_a, pose_b)
+    deep = (depth > REFINE_DEPTH).numpy()
+    for round_ in range(rounds):
         for who in (0, 1):
             if not deep.any():
                 return pose_a, pose_b
@@ -228,7 +236,8 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
             targets = targets_a if who == 0 else targets_b
             fixed_kin = fixed.take(idx).kinematics()
             pairs = candidate_pairs(mover.take(idx).kinematics(), fixed_kin, CANDIDATE_MARGIN)
-            solver = Solver(free, contact_residuals(fixed_kin, pairs))
+            share = 0.5 * depth[idx] if round_ == 0 and who == 0 else None
+            solver = Solver(free, contact_residuals(fixed_kin, pairs, allowance=share))
             moved = solver.solve(targets.subset(frames), mover.take(idx), iterations).pose
             mover.root_pos[idx], mover.root_rot[idx], mover.hinges[idx] = moved.root_pos, moved.root_rot, moved.hinges
             deep[frames] = (pose_penetration(pose_a.take(idx), pose_b.take(idx)) > REFINE_DEPTH).numpy()
