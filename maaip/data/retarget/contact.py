@@ -32,6 +32,10 @@ CONTACT_WEIGHT = 200.0
 PAIRS_PER_FRAME = 8
 #: Frames interpenetrating less than this (m, glove tolerance deducted) are left as they are.
 REFINE_DEPTH = 0.005
+#: Pull of every hinge towards its unrefined angle (per rad²): the refinement has no smoothness,
+#: so without it a limb whose markers are missing in a frame is free to swing out of the overlap
+#: through any far configuration (measured: a hand 0.7 m off in 2 of 7,200 noisy actor-frames).
+ANCHOR_WEIGHT = 0.1
 #: Pairs farther apart than this (m) in every frame of a refinement are not tested in its solve.
 CANDIDATE_MARGIN = 0.08
 _SPHERE, _CAPSULE, _BOX = 2, 3, 6  # mujoco.mjtGeom values (maaip.data does not import mujoco)
@@ -171,37 +175,47 @@ def penetration(qpos_a: np.ndarray, qpos_b: np.ndarray, with_tolerance: bool = F
 
 
 def contact_residuals(other: Kinematics, pairs: tuple[torch.Tensor, torch.Tensor], weight: float = CONTACT_WEIGHT,
-                      allowance: torch.Tensor | None = None):
+                      allowance: torch.Tensor | None = None, anchor: torch.Tensor | None = None):
     """An :data:`~maaip.data.retarget.solve.ExtraResiduals` hook: the deepest of the candidate
     ``pairs`` (:func:`candidate_pairs`) against ``other``; ``allowance`` (T,): depth (m) each
-    frame may keep (the share of the correction left to the other actor)."""
+    frame may keep (the share of the correction left to the other actor); ``anchor`` (T, 28):
+    hinge angles the pose is pulled towards (``ANCHOR_WEIGHT``)."""
     geoms = swept_spheres()
     sw = float(np.sqrt(weight))
+    sa = float(np.sqrt(ANCHOR_WEIGHT))
     geom_a, geom_b = pairs
     geom_body = torch.as_tensor(geoms.body)[geom_a]
 
     def hook(pose: Pose, kin: Kinematics, need_jac: bool):
         other_cast = Kinematics(*(t.to(kin.pos.dtype) for t in (other.pos, other.rot, other.axis, other.anchor)))
-        n_frames = kin.pos.shape[0]
-        if len(geom_a) == 0:
-            empty = torch.zeros(n_frames, 0, dtype=kin.pos.dtype)
-            return empty, (torch.zeros(n_frames, 0, 34, dtype=kin.pos.dtype) if need_jac else None)
-        depth, ca, cb = listed_pair_depths(kin, other_cast, geom_a, geom_b)
-        k = min(PAIRS_PER_FRAME, depth.shape[1])
-        top, idx = depth.topk(k, dim=1)
-        if allowance is not None:
-            top = top - allowance.to(top.dtype)[:, None]
-        active = top > 0
-        r = sw * top.clamp_min(0.0)
-        if not need_jac:
-            return r, None
-        frames = torch.arange(n_frames)[:, None]
-        pa, pb = ca[frames, idx], cb[frames, idx]  # (T, k, 3)
-        normal = pa - pb
-        normal = normal / torch.linalg.norm(normal, dim=-1, keepdim=True).clamp_min(1e-9)
-        jac = point_jacobian(kin, geom_body[idx], pa)  # (T, k, 3, 34), a body per (frame, point)
-        jd = -(normal[..., None] * jac).sum(-2)  # ∂depth/∂θ
-        return r, sw * jd * active[..., None].to(jd.dtype)
+        n_frames, dtype = kin.pos.shape[0], kin.pos.dtype
+        r_parts, j_parts = [], []
+        if anchor is not None:
+            r_parts.append(sa * (pose.hinges - anchor.to(dtype)))
+            if need_jac:
+                j = torch.zeros(n_frames, 28, 34, dtype=dtype)
+                j[:, :, 6:] = sa * torch.eye(28, dtype=dtype)
+                j_parts.append(j)
+        if len(geom_a):
+            depth, ca, cb = listed_pair_depths(kin, other_cast, geom_a, geom_b)
+            k = min(PAIRS_PER_FRAME, depth.shape[1])
+            top, idx = depth.topk(k, dim=1)
+            if allowance is not None:
+                top = top - allowance.to(top.dtype)[:, None]
+            active = top > 0
+            r_parts.append(sw * top.clamp_min(0.0))
+            if need_jac:
+                frames = torch.arange(n_frames)[:, None]
+                pa, pb = ca[frames, idx], cb[frames, idx]  # (T, k, 3)
+                normal = pa - pb
+                normal = normal / torch.linalg.norm(normal, dim=-1, keepdim=True).clamp_min(1e-9)
+                jac = point_jacobian(kin, geom_body[idx], pa)  # (T, k, 3, 34), a body per (frame, point)
+                jd = -(normal[..., None] * jac).sum(-2)  # ∂depth/∂θ
+                j_parts.append(sw * jd * active[..., None].to(jd.dtype))
+        if not r_parts:
+            return torch.zeros(n_frames, 0, dtype=dtype), (torch.zeros(n_frames, 0, 34, dtype=dtype) if need_jac else None)
+        r = torch.cat(r_parts, dim=1)
+        return r, (torch.cat(j_parts, dim=1) if need_jac else None)
 
     return hook
 
@@ -237,11 +251,13 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
             fixed_kin = fixed.take(idx).kinematics()
             pairs = candidate_pairs(mover.take(idx).kinematics(), fixed_kin, CANDIDATE_MARGIN)
             share = 0.5 * depth[idx] if round_ == 0 and who == 0 else None
-            solver = Solver(free, contact_residuals(fixed_kin, pairs, allowance=share))
+            solver = Solver(free, contact_residuals(fixed_kin, pairs, allowance=share,
+                                                    anchor=mover.hinges[idx].clone()))
             moved = solver.solve(targets.subset(frames), mover.take(idx), iterations).pose
             mover.root_pos[idx], mover.root_rot[idx], mover.hinges[idx] = moved.root_pos, moved.root_rot, moved.hinges
             deep[frames] = (pose_penetration(pose_a.take(idx), pose_b.take(idx)) > REFINE_DEPTH).numpy()
     return pose_a, pose_b
+
 
 
 __all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
