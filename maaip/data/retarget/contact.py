@@ -8,7 +8,8 @@ size as radius. For geoms i of actor A and j of actor B, with closest segment po
 
 and the refinement adds the residual √w_c · max(0, depth_ij − tol_ij − allowance_t) for the
 deepest pairs of each frame (``PAIRS_PER_FRAME``; allowance_t is half the frame's depth in the
-first solve, so that both actors move, and 0 after). ``tol`` is 0, except for pairs with a glove (the hand
+first solve, so that both actors move, and 0 after), plus √w_a · (q − q_unrefined) on the
+hinges (``ANCHOR_WEIGHT``). ``tol`` is 0, except for pairs with a glove (the hand
 spheres): those may overlap ``GLOVE_TOLERANCE`` — a punch that lands stays a touch, it is not
 pushed off its target, only kept from sinking in. Jacobian (closest points held fixed):
 ∂depth/∂θ_A = −nᵀ J_A(c_i), n = (c_i − c_j)/|c_i − c_j|. The two actors are refined in turn
