@@ -30,6 +30,7 @@ from maaip.rl.demos import SELF_SIZE
 from maaip.rl.discriminator import disc_reward
 from maaip.rl.inference import load_policy
 from maaip.rl.launch import TrainOptions, build_trainer, format_progress
+from maaip.rl.trainer import Trainer
 
 KEYS = ("episode_length", "fall_rate", "return_mean", "dm_reward", "di0_reward", "di1_reward",
         "fighter_distance", "dm_acc_agent", "di0_acc_agent", "di1_acc_agent", "steps_per_s")
@@ -41,7 +42,7 @@ def mean_of(rows: list[dict], key: str) -> float:
 
 
 @torch.no_grad()
-def judged_by_final_discriminators(trainer, policy_path: Path, n_envs: int, steps: int, seed: int) -> dict:
+def judged_by_final_discriminators(trainer: Trainer, policy_path: Path, n_envs: int, steps: int, seed: int) -> dict:
     """Rewards of the trainer's (final) D^M, D^I_0, D^I_1 on a rollout of the policy at
     ``policy_path``, with its episode length, fall rate and fighter distance."""
     policy = load_policy(policy_path)
