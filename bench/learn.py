@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from maaip.eval.imitation import mean_fighter_distance
 from maaip.eval.rollout import collect_rollout
 from maaip.rl.demos import SELF_SIZE
 from maaip.rl.discriminator import disc_reward
@@ -65,8 +66,7 @@ def judged_by_final_discriminators(trainer: Trainer, policy_path: Path, n_envs: 
     out["ended_episode_length"] = float(np.mean(lengths)) if lengths else float("nan")
     out["fall_rate"] = float(falls / max(len(lengths), 1))
     out["falls_per_minute"] = float(falls / (record.done.size / record.rate / 60.0))
-    out["fighter_distance"] = float(np.linalg.norm(record.root_pos[:, :, 0, :2] - record.root_pos[:, :, 1, :2],
-                                                   axis=-1).mean())
+    out["fighter_distance"] = mean_fighter_distance(record.root_pos)
     return out
 
 

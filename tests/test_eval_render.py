@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import ctypes.util
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -91,13 +96,10 @@ def test_bad_inputs_are_one_line_errors(tmp_path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.skipif(not __import__("ctypes.util").util.find_library("OSMesa"),
+@pytest.mark.skipif(not ctypes.util.find_library("OSMesa"),
                     reason="libOSMesa is not installed (make setup installs libosmesa6 where it may)")
 def test_osmesa_software_fallback_renders_both_fighters(tmp_path) -> None:
     # The GL backend is fixed per process, so the fallback runs in a fresh interpreter.
-    import subprocess
-    import sys
-
     script = (
         "import numpy as np, maaip.eval.render as r\n"
         "from maaip.sim.scene import build_scene\n"
@@ -106,7 +108,7 @@ def test_osmesa_software_fallback_renders_both_fighters(tmp_path) -> None:
         "q = np.repeat(s.default_qpos()[s.qpos_index][None], 2, axis=0)\n"
         f"np.save({str(tmp_path / 'frame.npy')!r}, list(r.iter_frames(q, width={W}, height={H}))[-1])\n"
     )
-    env = {**__import__("os").environ, "MUJOCO_GL": "osmesa"}
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     frame = np.load(tmp_path / "frame.npy")

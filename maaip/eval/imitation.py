@@ -212,8 +212,8 @@ def classifier_accuracy(
     threads = torch.get_num_threads()
     # Small matrices: one thread is as fast, and immune to other processes holding the cores.
     torch.set_num_threads(1)
-    basis = principal_axes(dataset, probe_components)
     d_mean, d_std = standardizer(dataset)
+    basis = principal_axes((dataset - d_mean) / d_std, probe_components)
     p_train, p_test = (((x - d_mean) / d_std) @ basis for x in (train, test))
     p_mean, p_std = standardizer(p_train)
     p_train_t = torch.as_tensor((p_train - p_mean) / p_std, dtype=torch.float32)
@@ -226,12 +226,10 @@ def classifier_accuracy(
     return ClassifierScore(mlp[0], len(x_train), len(x_test), mlp[1], linear[0], linear[1])
 
 
-def principal_axes(dataset: np.ndarray, k: int, max_rows: int = 20000) -> np.ndarray:
-    """(D, k') the first k' = min(k, D) principal axes of the standardised dataset."""
-    mean, std = standardizer(dataset)
-    rows = dataset if len(dataset) <= max_rows else dataset[np.linspace(0, len(dataset) - 1, max_rows).astype(int)]
-    z = (rows - mean) / std
-    _, _, vt = np.linalg.svd(z - z.mean(0), full_matrices=False)
+def principal_axes(z: np.ndarray, k: int, max_rows: int = 20000) -> np.ndarray:
+    """(D, k') the first k' = min(k, D) principal axes of the (standardised) rows z (N, D)."""
+    rows = z if len(z) <= max_rows else z[np.linspace(0, len(z) - 1, max_rows).astype(int)]
+    _, _, vt = np.linalg.svd(rows - rows.mean(0), full_matrices=False)
     return vt[:min(k, vt.shape[0])].T
 
 

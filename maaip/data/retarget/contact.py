@@ -260,6 +260,5 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
     return pose_a, pose_b
 
 
-
 __all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
            "deepest", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
