@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from maaip.eval.imitation import (
-    Rollout, block_ids, classifier_accuracy, coverage, falls_per_minute, hits_per_minute, imitation_report,
-    mean_fighter_distance, nearest_neighbour_ratio, rollout_segment_ids, split_halves,
+    PUNCH_REACH_M, Rollout, block_ids, classifier_accuracy, coverage, dataset_punches_per_minute, falls_per_minute,
+    hand_reach, hits_per_minute, imitation_report, mean_fighter_distance, nearest_neighbour_ratio,
+    punches_per_minute, rollout_segment_ids, split_halves,
 )
 
 CLIPS, PER_CLIP, DIM, SEGMENT = 8, 240, 16, 30
@@ -124,6 +125,54 @@ def test_engagement_helpers_count_by_hand() -> None:
     assert mean_fighter_distance(root) == pytest.approx(5.0)
 
 
+def test_punch_rate_counts_hand_extensions_by_hand() -> None:
+    from types import SimpleNamespace
+
+    from maaip.sim.humanoid import BODY_NAMES
+    from maaip.sim.observations import FULL_SIZE, SELF_SPEC
+
+    def hand_x(hand: str) -> int:
+        return SELF_SPEC.slices["body_pos"].start + 3 * (BODY_NAMES.index(hand) - 1)
+
+    steps, rate = 60, 30.0
+    obs = np.zeros((steps, 1, 2, FULL_SIZE), np.float32)
+    obs[..., hand_x("right_hand")] = obs[..., hand_x("left_hand")] = 0.3  # guard
+    obs[5:9, 0, 0, hand_x("right_hand")] = 0.6  # a jab held for 4 steps: one punch
+    obs[8:11, 0, 0, hand_x("left_hand")] = 0.6  # the other hand before the first is back: still one
+    obs[20, 0, 0, hand_x("left_hand")] = 0.6
+    obs[30, 0, 1, hand_x("right_hand")] = PUNCH_REACH_M - 0.05  # short of the reach
+    obs[31, 0, 1, hand_x("left_hand") + 1] = 0.9  # sideways, not forward
+    assert hand_reach(obs)[6, 0, 0] == pytest.approx(0.6)
+    np.testing.assert_allclose(punches_per_minute(obs, rate), [60.0, 0.0])
+    done = np.zeros((steps, 1), bool)
+    done[6] = True  # a new episode starting extended counts as a new punch
+    np.testing.assert_allclose(punches_per_minute(obs, rate, done), [90.0, 0.0])
+
+    # The dataset's clips are episodes: (F, N, 274) with clip_index (N,).
+    clip = SimpleNamespace(rate=rate)
+    duo = SimpleNamespace(obs=np.moveaxis(obs[:, 0], 1, 0), clip_index=np.repeat([0, 1], [7, steps - 7]),
+                          pairs=[(clip, clip)] * 2)
+    np.testing.assert_allclose(dataset_punches_per_minute(duo), [90.0, 0.0])
+
+
+def test_hand_reach_reads_the_simulated_hands() -> None:
+    """hand_reach on env observations = the hands' forward offset from the pelvis in its heading frame."""
+    from maaip.sim.env import FightEnv
+    from maaip.sim.humanoid import BODY_NAMES
+    from maaip.sim.observations import heading_frame
+
+    env = FightEnv(3, seed=2)
+    qpos, qvel = env.initial_states(3)
+    qpos[..., 7:] += np.random.default_rng(0).uniform(-0.8, 0.8, qpos[..., 7:].shape)  # arms anywhere
+    env.reset_to_states(np.arange(3), qpos, qvel)
+    states = env.body_states()
+
+    hands = states.pos[:, :, [BODY_NAMES.index("right_hand"), BODY_NAMES.index("left_hand")]]
+    origin, rotation = heading_frame(states.pos[:, :, 0], states.quat[:, :, 0])
+    local = np.einsum("efji,efhj->efhi", rotation, hands - origin[:, :, None])
+    np.testing.assert_allclose(hand_reach(env.obs), local[..., 0].max(axis=-1), atol=1e-5)
+
+
 def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     """The plumbing from env-shaped rollout arrays to per-prior transitions (tiny feature sizes are
     not allowed: the report slices the real 223 / 274 observation layout)."""
@@ -138,8 +187,9 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     n = 200
     single = SimpleNamespace(obs=rng.normal(size=(n, SELF_SIZE)), next_obs=rng.normal(size=(n, SELF_SIZE)),
                              clip_index=np.repeat([0, 1], n // 2), clips=[None, None])
+    clip = SimpleNamespace(rate=30.0)
     duo = SimpleNamespace(obs=rng.normal(size=(2, n, FULL_SIZE)), next_self_obs=rng.normal(size=(2, n, SELF_SIZE)),
-                          clip_index=np.repeat([0, 1, 2, 3], n // 4), pairs=[None] * 4)
+                          clip_index=np.repeat([0, 1, 2, 3], n // 4), pairs=[(clip, clip)] * 4)
     done = np.zeros((steps, envs), dtype=bool)
     done[19] = True
     rollout = Rollout(obs, next_obs, done, np.zeros((steps, envs, 2), bool), np.zeros((steps, envs, 2)),
@@ -150,3 +200,4 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     assert report.single.nearest_neighbour.n_rollout == steps * envs * 2
     assert report.mean_distance_m == pytest.approx(1.0)
     assert report.to_dict()["interaction"]["classifier"]["n_test"] > 0
+    assert len(report.punches_per_minute) == 2 and len(report.data_punches_per_minute) == 2

@@ -34,9 +34,13 @@ feature that is almost constant in the data from turning tiny differences into h
    median nearest distance is within ``coverage_radius`` (3) times the data's own mean
    distance (score 1's denominator) may win a clip.
 
-Engagement helpers: falls per minute, mean horizontal distance between fighters, and hits per
+Engagement helpers: falls per minute, mean horizontal distance between fighters, hits per
 minute (a hit = a step where the damage a fighter deals rises above a threshold after a step
-below it, so a long push counts once).
+below it, so a long push counts once) and punches thrown per minute, for the rollout and for
+the interaction data alike (a punch = a step where a hand reaches more than ``PUNCH_REACH_M``
+ahead of the pelvis, in the fighter's heading frame, after a step where neither did). A policy
+that keeps its guard and never throws reads well on the three scores above, since guard
+frames are most of the data; the punch rate shows it.
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ if TYPE_CHECKING:
 
 _CHUNK = 2048
 STD_FLOOR = 0.01
+#: A hand this far (m) ahead of the pelvis is thrown: guard holds it at ~0.3 m, a punch reaches ~0.6 m.
+PUNCH_REACH_M = 0.5
 
 
 # ---------------------------------------------------------------------------- features
@@ -366,14 +372,45 @@ def hits_per_minute(dealt: np.ndarray, rate: float, threshold: float = 10.0,
     ``done`` (T, E) marks episode ends, after which the previous step counts as no contact).
     """
     dealt = np.asarray(dealt, dtype=np.float64)
-    contact = dealt > threshold
-    before = np.zeros_like(contact)
-    before[1:] = contact[:-1]
+    return onsets_per_minute(dealt > threshold, rate, done)
+
+
+def onsets_per_minute(active: np.ndarray, rate: float, done: np.ndarray | None = None) -> np.ndarray:
+    """(F,) steps per simulated minute where ``active`` (T, E, F) turns on: active[t] and not
+    active[t-1] (t-1 in the same episode; ``done`` (T, E) marks episode ends)."""
+    active = np.asarray(active, dtype=bool)
+    before = np.zeros_like(active)
+    before[1:] = active[:-1]
     if done is not None:
         before[1:] &= ~np.asarray(done, dtype=bool)[:-1, :, None]
-    hits = contact & ~before
-    minutes = dealt.shape[0] * dealt.shape[1] / rate / 60.0
-    return hits.sum(axis=(0, 1)) / minutes
+    minutes = active.shape[0] * active.shape[1] / rate / 60.0
+    return (active & ~before).sum(axis=(0, 1)) / minutes
+
+
+def hand_reach(obs: np.ndarray) -> np.ndarray:
+    """(...,) how far (m) the farther-forward hand is ahead of the pelvis: the larger x of the two
+    hands' positions in the observer's heading frame, read from observations (..., >= 223)."""
+    from maaip.sim.humanoid import BODY_NAMES
+    from maaip.sim.observations import SELF_SPEC
+
+    start = SELF_SPEC.slices["body_pos"].start
+    # body_pos holds the 14 non-root bodies in BODY_NAMES order, 3 coordinates each.
+    xs = [obs[..., start + 3 * (BODY_NAMES.index(hand) - 1)] for hand in ("right_hand", "left_hand")]
+    return np.maximum(*xs)
+
+
+def punches_per_minute(obs: np.ndarray, rate: float, done: np.ndarray | None = None,
+                       reach: float = PUNCH_REACH_M) -> np.ndarray:
+    """(F,) punches thrown per minute; obs (T, E, F, >= 223), ``done`` (T, E) as in :func:`hits_per_minute`."""
+    return onsets_per_minute(hand_reach(obs) > reach, rate, done)
+
+
+def dataset_punches_per_minute(interaction: InteractionDataset, reach: float = PUNCH_REACH_M) -> np.ndarray:
+    """(F,) punches per minute in an interaction dataset, each clip counted on its own."""
+    clip = np.asarray(interaction.clip_index)
+    done = np.append(clip[1:] != clip[:-1], True)[:, None]  # (N, 1): last transition of each clip
+    obs = np.moveaxis(interaction.obs, 0, 1)[:, None]  # (N, 1, F, 274)
+    return punches_per_minute(obs, interaction.pairs[0][0].rate, done, reach)
 
 
 # ---------------------------------------------------------------------------- the report
@@ -413,6 +450,9 @@ class ImitationReport:
     falls_per_minute: list[float]
     mean_distance_m: float
     hits_per_minute: list[float]
+    #: Punches thrown per minute by each fighter, and in the interaction data (empty without it).
+    punches_per_minute: list[float]
+    data_punches_per_minute: list[float]
     steps: int
     envs: int
 
@@ -464,6 +504,8 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
         falls_per_minute=falls_per_minute(rollout.fallen, rollout.rate).tolist(),
         mean_distance_m=mean_fighter_distance(rollout.root_pos),
         hits_per_minute=hits_per_minute(rollout.dealt, rollout.rate, hit_threshold, rollout.done).tolist(),
+        punches_per_minute=punches_per_minute(rollout.obs, rollout.rate, rollout.done).tolist(),
+        data_punches_per_minute=[] if interaction is None else dataset_punches_per_minute(interaction).tolist(),
         steps=steps,
         envs=envs,
     )
