@@ -1,7 +1,9 @@
 """The paper's damage experiment (its Table 1) at ``cpu``-preset scale.
 
-From the bundled sample (``raw_mocap/`` -> ``maaip ingest`` -> ``maaip retarget --also-single``,
-or datasets given with ``--single`` / ``--interaction``) it trains one imitation-only run for
+From the bundled sample (``raw_mocap/`` -> ``maaip ingest`` -> ``maaip retarget --also-single``;
+a fresh, longer synthetic sample with ``--synth-seconds S``: the 15 s bundled one holds only
+450 interaction transitions and a handful of landed punches; or datasets given with
+``--single`` / ``--interaction``) it trains one imitation-only run for
 ``--iterations`` N, then three continuations of its last checkpoint for ``--extra`` M
 iterations each (:func:`maaip.rl.launch.build_continuation`: the same networks, normalisers,
 discriminators, optimisers, scene states and random streams): imitation only, damage-min and
@@ -87,6 +89,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--work", type=Path, default=None, help="folder for datasets and runs (default: a temp folder)")
     parser.add_argument("--raw", type=Path, default=ROOT / "raw_mocap", help="raw captures to ingest")
+    parser.add_argument("--synth-seconds", type=float, default=None,
+                        help="ingest a fresh synthetic sample of this many seconds of sparring (and a third as much "
+                             "shadow boxing, seed --synth-seed) instead of --raw")
+    parser.add_argument("--synth-seed", type=int, default=1)
     parser.add_argument("--single", type=Path, default=None, help="single-actor dataset (skips ingest/retarget)")
     parser.add_argument("--interaction", type=Path, default=None, help="interaction dataset (with --single)")
     parser.add_argument("--imitation-run", type=Path, default=None,
@@ -114,7 +120,13 @@ def main() -> None:
         elif args.imitation_run is not None:
             demos = None  # the datasets its checkpoint names
         else:
-            single, duo = prepare_datasets(work, args.raw)
+            raw = args.raw
+            if args.synth_seconds is not None:
+                raw = work / "raw"
+                subprocess.run([sys.executable, "-m", "maaip", "synth", "-o", str(raw), "--seconds",
+                                str(args.synth_seconds), "--shadow-seconds", str(max(4.0, args.synth_seconds / 3)),
+                                "--seed", str(args.synth_seed)], check=True, stdout=subprocess.DEVNULL)
+            single, duo = prepare_datasets(work, raw)
             print(f"datasets: {single}, {duo} ({time.perf_counter() - t0:.0f} s)")
             demos = load_demonstrations(single, [duo])
 
