@@ -379,6 +379,10 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("falls", "falls")],
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps)")
+        if not any(r.made_contact for r in results):
+            console.print("no fighter touched the other in any episode: these policies do not engage yet "
+                          "(`maaip report imitation` shows their distance, punches and hits per minute)",
+                          highlight=False)
     console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
 
 

@@ -51,6 +51,15 @@ def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path
     assert "none" in (tmp_path / "damage.md").read_text()
 
 
+def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:
+    args = ["report", "damage", str(runs["none"]), "--episodes", "2", "--length", "6", "--out", str(tmp_path)]
+    (run,) = json.loads(runner.invoke(app, [*args, "--json"]).stdout)["runs"]
+    table = runner.invoke(app, args)
+    assert table.exit_code == 0, table.output
+    assert ("do not engage" in table.output) == (max(run["received"]) == 0.0)
+    assert max(run["received"]) == 0.0  # 6 steps from >= 1 m apart: nobody is reached
+
+
 def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
     result = runner.invoke(app, ["report", "heading", str(runs["heading"]), str(runs["none"]), "--episodes", "2",
                                  "--length", "20", "--out", str(tmp_path), "--json"])

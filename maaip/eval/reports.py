@@ -53,6 +53,11 @@ class RunResult:
     def to_dict(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
+    @property
+    def made_contact(self) -> bool:
+        """Whether any fighter received any damage in any episode."""
+        return any(x > 0.0 for x in self.received)
+
 
 def _load(run: str | Path) -> TrainedPolicy:
     if not Path(run).exists():
