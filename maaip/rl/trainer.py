@@ -31,7 +31,7 @@ import torch
 
 from maaip.errors import MaaipError
 from maaip.rl import distributed as dist_utils
-from maaip.rl.checkpoint import read_rank_state, save_checkpoint, write_rank_state
+from maaip.rl.checkpoint import rank_state_path, read_rank_state, save_checkpoint, write_rank_state
 from maaip.rl.config import TrainConfig, from_dict, save_toml, to_dict
 from maaip.rl.demos import FULL_SIZE, SELF_SIZE, Demonstrations
 from maaip.rl.discriminator import Discriminator, discriminator_loss, disc_reward
@@ -453,8 +453,11 @@ class Trainer:
             # Another rank count, or a rank's shard missing / from another iteration: fresh streams
             # and scenes per rank (the networks and the iteration still continue).
             if self.dist.is_main:
-                print(f"resume: the checkpoint was written by {state.get('world_size', 1)} rank(s), this run has "
-                      f"{self.dist.world_size}; every rank continues with fresh random streams and scenes "
+                written = state.get("world_size", 1)
+                why = (f"the checkpoint was written by {written} rank(s), this run has {self.dist.world_size}"
+                       if written != self.dist.world_size else
+                       f"a rank's shard ({rank_state_path(self.run_dir, 1).name} and up) is missing or from another iteration")
+                print(f"resume: {why}; every rank continues with fresh random streams and scenes "
                       f"(not an exact continuation)", flush=True)
             self.generator.manual_seed(_seed_for(self.config.run.seed + self.iteration, self.dist.rank, 1))
             fresh = np.random.default_rng(_seed_for(self.config.run.seed + self.iteration, self.dist.rank, 2))

@@ -138,9 +138,13 @@ def listed_pair_depths(kin_a: Kinematics, kin_b: Kinematics, geom_a: torch.Tenso
     ca, cb = closest_points(a0[:, geom_a], a1[:, geom_a], b0[:, geom_b], b1[:, geom_b])
     dist = torch.linalg.norm(ca - cb, dim=-1)
     radius = torch.as_tensor(geoms.radius, dtype=dist.dtype)
-    glove = torch.as_tensor(geoms.glove)
-    tol = torch.where(glove[geom_a] | glove[geom_b], GLOVE_TOLERANCE, 0.0).to(dist.dtype)
-    return radius[geom_a] + radius[geom_b] - dist - tol, ca, cb
+    return radius[geom_a] + radius[geom_b] - dist - pair_tolerance(geom_a, geom_b).to(dist.dtype), ca, cb
+
+
+def pair_tolerance(geom_a: torch.Tensor, geom_b: torch.Tensor) -> torch.Tensor:
+    """(P,) overlap (m) allowed to each listed pair: ``GLOVE_TOLERANCE`` where a glove is involved, else 0."""
+    glove = torch.as_tensor(swept_spheres().glove)
+    return torch.where(glove[geom_a] | glove[geom_b], GLOVE_TOLERANCE, 0.0)
 
 
 def candidate_pairs(kin_a: Kinematics, kin_b: Kinematics, margin: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -163,8 +167,7 @@ def deepest(kin_a: Kinematics, kin_b: Kinematics, with_tolerance: bool) -> torch
         return torch.zeros(kin_a.pos.shape[0], dtype=kin_a.pos.dtype)
     depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
     if not with_tolerance:
-        glove = torch.as_tensor(swept_spheres().glove)
-        depth = depth + torch.where(glove[geom_a] | glove[geom_b], GLOVE_TOLERANCE, 0.0).to(depth.dtype)
+        depth = depth + pair_tolerance(geom_a, geom_b).to(depth.dtype)
     return depth.amax(1).clamp_min(0.0)
 
 
