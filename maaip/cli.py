@@ -381,7 +381,7 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps)")
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
-                          "(`maaip report imitation` shows their distance, punches and hits per minute)",
+                          "(`maaip report imitation` shows their distance, and punches thrown and landed per minute)",
                           highlight=False)
     console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
 

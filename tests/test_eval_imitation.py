@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from maaip.eval.imitation import (
-    PUNCH_REACH_M, Rollout, block_ids, classifier_accuracy, coverage, dataset_punches_per_minute, falls_per_minute,
-    hand_reach, hits_per_minute, imitation_report, mean_fighter_distance, nearest_neighbour_ratio,
-    punches_per_minute, rollout_segment_ids, split_halves,
+    LANDED_GAP_M, PUNCH_REACH_M, Rollout, block_ids, classifier_accuracy, coverage, dataset_landed_per_minute,
+    dataset_punches_per_minute, falls_per_minute, hand_reach, hits_per_minute, imitation_report, landed,
+    landed_per_minute, mean_fighter_distance, nearest_neighbour_ratio, punches_per_minute, rollout_segment_ids,
+    split_halves,
 )
 
 CLIPS, PER_CLIP, DIM, SEGMENT = 8, 240, 16, 30
@@ -173,6 +174,75 @@ def test_hand_reach_reads_the_simulated_hands() -> None:
     np.testing.assert_allclose(hand_reach(env.obs), local[..., 0].max(axis=-1), atol=1e-5)
 
 
+def _facing_pair(k: int, seed: int) -> np.ndarray:
+    """(k, 2, 35) two fighters in the default pose facing each other 0.3-0.9 m apart, arms anywhere."""
+    from maaip.sim.scene import build_scene
+
+    scene = build_scene(2)
+    rng = np.random.default_rng(seed)
+    qpos = np.repeat(scene.model.qpos0[scene.qpos_index][None], k, axis=0)
+    qpos[:, 0, :2] = 0.0
+    qpos[:, 1, 0], qpos[:, 1, 1] = rng.uniform(0.3, 0.9, k), rng.uniform(-0.2, 0.2, k)
+    qpos[:, 0, 3:7] = [1.0, 0.0, 0.0, 0.0]
+    qpos[:, 1, 3:7] = [0.0, 0.0, 0.0, 1.0]  # yaw pi: facing fighter 0
+    qpos[..., 7:] += rng.uniform(-1.0, 1.0, qpos[..., 7:].shape)
+    return qpos
+
+
+def test_glove_gap_is_mujocos_distance_to_the_opponents_head_torso_and_pelvis() -> None:
+    """The pose-only landed-punch test against MuJoCo's own geom distances in the simulator's scene."""
+    import mujoco
+
+    from maaip.data.retarget.contact import glove_gap
+    from maaip.sim.humanoid import DAMAGE_BODIES
+    from maaip.sim.scene import build_scene, fighter_prefix
+
+    scene = build_scene(2)
+    model, data = scene.model, mujoco.MjData(scene.model)
+
+    def geoms(fighter: int, bodies) -> list[int]:
+        names = {fighter_prefix(fighter) + b for b in bodies}
+        return [g for g in range(model.ngeom) if model.body(int(model.geom_bodyid[g])).name in names]
+
+    gloves, targets = geoms(0, ("right_hand", "left_hand")), geoms(1, DAMAGE_BODIES)
+    qpos = _facing_pair(40, seed=3)
+    expected = []
+    fromto = np.zeros(6)
+    for q in qpos:
+        for f in range(2):
+            data.qpos[scene.qpos_index[f]] = q[f]
+        mujoco.mj_forward(model, data)
+        expected.append(min(mujoco.mj_geomDistance(model, data, g, t, 2.0, fromto) for g in gloves for t in targets))
+    expected = np.array(expected)
+    assert (expected < LANDED_GAP_M).any() and (expected > 0.1).any()  # touches and misses both tested
+    np.testing.assert_allclose(glove_gap(qpos[:, 0], qpos[:, 1]), expected, atol=1e-6)
+
+
+def test_landed_punches_count_touch_onsets_in_rollouts_and_clips() -> None:
+    from types import SimpleNamespace
+
+    qpos = _facing_pair(40, seed=3)
+    touching = landed(qpos)
+    steps = 60
+    apart = qpos[~touching[:, 0] & ~touching[:, 1]][0]
+    hit = qpos[touching[:, 0]][0]
+    track = np.repeat(apart[None], steps, axis=0)
+    track[10:14] = hit  # one punch held on for 4 steps
+    track[30] = hit
+    rollout_qpos = track[:, None]  # (T, E=1, 2, 35)
+    rate = 30.0
+    expected_0 = 2 / (steps / rate / 60)
+    assert landed_per_minute(rollout_qpos, rate)[0] == pytest.approx(expected_0)
+    done = np.zeros((steps, 1), bool)
+    done[11] = True  # an episode starting in contact is a new touch
+    assert landed_per_minute(rollout_qpos, rate, done)[0] == pytest.approx(1.5 * expected_0)
+    clip = SimpleNamespace(rate=rate)
+    duo = SimpleNamespace(qpos=track, clip_index=np.repeat([0, 1], [12, steps - 12]), pairs=[(clip, clip)] * 2)
+    assert dataset_landed_per_minute(duo)[0] == pytest.approx(1.5 * expected_0)
+    with pytest.raises(ValueError, match="two fighters"):
+        landed(qpos[:, :1])
+
+
 def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     """The plumbing from env-shaped rollout arrays to per-prior transitions (tiny feature sizes are
     not allowed: the report slices the real 223 / 274 observation layout)."""
@@ -189,11 +259,14 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
                              clip_index=np.repeat([0, 1], n // 2), clips=[None, None])
     clip = SimpleNamespace(rate=30.0)
     duo = SimpleNamespace(obs=rng.normal(size=(2, n, FULL_SIZE)), next_self_obs=rng.normal(size=(2, n, SELF_SIZE)),
-                          clip_index=np.repeat([0, 1, 2, 3], n // 4), pairs=[(clip, clip)] * 4)
+                          clip_index=np.repeat([0, 1, 2, 3], n // 4), pairs=[(clip, clip)] * 4,
+                          qpos=_facing_pair(n, seed=4))
     done = np.zeros((steps, envs), dtype=bool)
     done[19] = True
     rollout = Rollout(obs, next_obs, done, np.zeros((steps, envs, 2), bool), np.zeros((steps, envs, 2)),
                       np.zeros((steps, envs, 2, 3)) + [[0, 0, 0], [1, 0, 0]], 30.0)
+    assert imitation_report(rollout, single, duo, segment=10).landed_per_minute == []  # no poses: not counted
+    rollout.qpos = _facing_pair(steps * envs, seed=5).reshape(steps, envs, 2, 35)
     report = imitation_report(rollout, single, duo, segment=10)
     assert report.single.coverage.n_clips == 2 and report.interaction.coverage.n_clips == 4
     assert report.single.coverage.n_segments == envs * 2 * 2 * 2  # envs x episodes x chunks x fighters
@@ -201,3 +274,5 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     assert report.mean_distance_m == pytest.approx(1.0)
     assert report.to_dict()["interaction"]["classifier"]["n_test"] > 0
     assert len(report.punches_per_minute) == 2 and len(report.data_punches_per_minute) == 2
+    np.testing.assert_allclose(report.landed_per_minute, landed_per_minute(rollout.qpos, 30.0, done))
+    assert len(report.data_landed_per_minute) == 2 and min(report.landed_per_minute) > 0

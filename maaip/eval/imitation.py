@@ -40,7 +40,10 @@ below it, so a long push counts once) and punches thrown per minute, for the rol
 the interaction data alike (a punch = a step where a hand reaches more than ``PUNCH_REACH_M``
 ahead of the pelvis, in the fighter's heading frame, after a step where neither did). A policy
 that keeps its guard and never throws reads well on the three scores above, since guard
-frames are most of the data; the punch rate shows it.
+frames are most of the data; the punch rate shows it. Punches landed per minute, also for both:
+a step where a fighter's glove comes within ``LANDED_GAP_M`` of the opponent's head, torso or
+pelvis geoms (the bodies damage is counted on) after a step where it was not, from the
+fighters' poses alone, so that the motion data, which has no forces, is measured the same way.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ _CHUNK = 2048
 STD_FLOOR = 0.01
 #: A hand this far (m) ahead of the pelvis is thrown: guard holds it at ~0.3 m, a punch reaches ~0.6 m.
 PUNCH_REACH_M = 0.5
+#: A glove this close (m) to the opponent's head, torso or pelvis surface has landed.
+LANDED_GAP_M = 0.01
 
 
 # ---------------------------------------------------------------------------- features
@@ -413,6 +418,31 @@ def dataset_punches_per_minute(interaction: InteractionDataset, reach: float = P
     return punches_per_minute(obs, interaction.pairs[0][0].rate, done, reach)
 
 
+def landed(qpos: np.ndarray, gap: float = LANDED_GAP_M) -> np.ndarray:
+    """(..., 2) bool: fighter f's glove is within ``gap`` (m) of the other fighter's head, torso or
+    pelvis; qpos (..., 2, 35) of the two fighters of a scene."""
+    from maaip.data.retarget.contact import glove_gap
+
+    qpos = np.asarray(qpos, dtype=np.float64)
+    if qpos.shape[-2] != 2:
+        raise ValueError(f"landed punches need the two fighters' qpos (..., 2, 35), got {qpos.shape}")
+    a, b = qpos[..., 0, :], qpos[..., 1, :]
+    return np.stack([glove_gap(a, b) < gap, glove_gap(b, a) < gap], axis=-1)
+
+
+def landed_per_minute(qpos: np.ndarray, rate: float, done: np.ndarray | None = None,
+                      gap: float = LANDED_GAP_M) -> np.ndarray:
+    """(F,) punches landed per minute; qpos (T, E, 2, 35), ``done`` (T, E) as in :func:`hits_per_minute`."""
+    return onsets_per_minute(landed(qpos, gap), rate, done)
+
+
+def dataset_landed_per_minute(interaction: InteractionDataset, gap: float = LANDED_GAP_M) -> np.ndarray:
+    """(F,) punches landed per minute in an interaction dataset's paired states, each clip on its own."""
+    clip = np.asarray(interaction.clip_index)
+    done = np.append(clip[1:] != clip[:-1], True)[:, None]
+    return landed_per_minute(np.asarray(interaction.qpos)[:, None], interaction.pairs[0][0].rate, done, gap)
+
+
 # ---------------------------------------------------------------------------- the report
 @dataclass
 class Rollout:
@@ -432,6 +462,8 @@ class Rollout:
     root_pos: np.ndarray
     rate: float
     blowup: np.ndarray | None = None
+    #: (T, E, F, 35) the fighters' qpos at step t (for the landed punches; None: not counted).
+    qpos: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -453,6 +485,9 @@ class ImitationReport:
     #: Punches thrown per minute by each fighter, and in the interaction data (empty without it).
     punches_per_minute: list[float]
     data_punches_per_minute: list[float]
+    #: Punches landed per minute by each fighter, and in the interaction data (empty: not counted).
+    landed_per_minute: list[float]
+    data_landed_per_minute: list[float]
     steps: int
     envs: int
 
@@ -506,6 +541,8 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
         hits_per_minute=hits_per_minute(rollout.dealt, rollout.rate, hit_threshold, rollout.done).tolist(),
         punches_per_minute=punches_per_minute(rollout.obs, rollout.rate, rollout.done).tolist(),
         data_punches_per_minute=[] if interaction is None else dataset_punches_per_minute(interaction).tolist(),
+        landed_per_minute=[] if rollout.qpos is None else landed_per_minute(rollout.qpos, rollout.rate, rollout.done).tolist(),
+        data_landed_per_minute=[] if interaction is None else dataset_landed_per_minute(interaction).tolist(),
         steps=steps,
         envs=envs,
     )

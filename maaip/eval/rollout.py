@@ -49,7 +49,7 @@ class RolloutRecord:
     def imitation_rollout(self) -> Rollout:
         """The arrays :func:`maaip.eval.imitation.imitation_report` scores."""
         return Rollout(self.obs, self.next_obs, self.done, self.fallen, self.dealt, self.root_pos, self.rate,
-                       self.blowup)
+                       self.blowup, self.qpos)
 
 
 def collect_rollout(act: Policy, n_envs: int, steps: int, *, seed: int = 0, config: EnvConfig | None = None,

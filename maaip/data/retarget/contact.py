@@ -26,7 +26,7 @@ import torch
 
 from maaip.data.fk import Kinematics, point_jacobian
 from maaip.data.retarget.solve import FitSettings, Pose, Solver, Targets
-from maaip.sim.humanoid import BODY_NAMES, humanoid_model
+from maaip.sim.humanoid import BODY_NAMES, DAMAGE_BODIES, humanoid_model
 
 GLOVE_TOLERANCE = 0.01  # m
 CONTACT_WEIGHT = 200.0
@@ -265,3 +265,21 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
 
 __all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
            "deepest", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
+
+
+def glove_gap(qpos_a: np.ndarray, qpos_b: np.ndarray) -> np.ndarray:
+    """(...,) smallest surface gap (m; negative: overlap) between A's gloves and B's head, torso and
+    pelvis geoms (the bodies damage is counted on), for qpos (..., 35) of the two fighters."""
+    from maaip.data.fk import forward_kinematics_qpos
+
+    geoms = swept_spheres()
+    gloves = np.flatnonzero(geoms.glove)
+    targets = np.flatnonzero(np.isin(geoms.body, [BODY_NAMES.index(b) for b in DAMAGE_BODIES]))
+    geom_a = torch.as_tensor(np.repeat(gloves, len(targets)))
+    geom_b = torch.as_tensor(np.tile(targets, len(gloves)))
+    lead = np.shape(qpos_a)[:-1]
+    kin_a = forward_kinematics_qpos(np.reshape(qpos_a, (-1, 35)))
+    kin_b = forward_kinematics_qpos(np.reshape(qpos_b, (-1, 35)))
+    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
+    depth = depth + pair_tolerance(geom_a, geom_b).to(depth.dtype)  # the raw overlap, no allowance
+    return (-depth.amax(1)).numpy().reshape(lead)
