@@ -8,8 +8,8 @@ import pytest
 
 from maaip.eval.imitation import (
     LANDED_GAP_M, PUNCH_REACH_M, Rollout, block_ids, classifier_accuracy, coverage, dataset_landed_per_minute,
-    dataset_punches_per_minute, falls_per_minute, hand_reach, hits_per_minute, imitation_report, landed,
-    landed_per_minute, mean_fighter_distance, nearest_neighbour_ratio, punches_per_minute, rollout_segment_ids,
+    dataset_punches_per_minute, falls_per_minute, hand_reach, hand_speed, hits_per_minute, imitation_report, landed,
+    landed_per_minute, mean_fighter_distance, mean_hand_speed, nearest_neighbour_ratio, punches_per_minute, rollout_segment_ids,
     split_halves,
 )
 
@@ -174,6 +174,23 @@ def test_hand_reach_reads_the_simulated_hands() -> None:
     np.testing.assert_allclose(hand_reach(env.obs), local[..., 0].max(axis=-1), atol=1e-5)
 
 
+def test_hand_speed_is_the_simulated_hands_world_speed() -> None:
+    from maaip.sim.env import FightEnv
+    from maaip.sim.humanoid import BODY_NAMES
+
+    env = FightEnv(3, seed=2)
+    qpos, qvel = env.initial_states(3)
+    rng = np.random.default_rng(1)
+    qpos[..., 7:] += rng.uniform(-0.8, 0.8, qpos[..., 7:].shape)
+    qvel[...] = rng.normal(scale=2.0, size=qvel.shape)  # every body moving, the root spinning too
+    env.reset_to_states(np.arange(3), qpos, qvel)
+    hands = env.body_states().linvel[:, :, [BODY_NAMES.index("right_hand"), BODY_NAMES.index("left_hand")]]
+    expected = np.linalg.norm(hands, axis=-1).mean(axis=-1)
+    assert expected.min() > 0.5
+    np.testing.assert_allclose(hand_speed(env.obs), expected, rtol=1e-5)
+    np.testing.assert_allclose(mean_hand_speed(env.obs[None]), expected.mean(axis=0), rtol=1e-5)
+
+
 def _facing_pair(k: int, seed: int) -> np.ndarray:
     """(k, 2, 35) two fighters in the default pose facing each other 0.3-0.9 m apart, arms anywhere."""
     from maaip.sim.scene import build_scene
@@ -276,3 +293,5 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     assert len(report.punches_per_minute) == 2 and len(report.data_punches_per_minute) == 2
     np.testing.assert_allclose(report.landed_per_minute, landed_per_minute(rollout.qpos, 30.0, done))
     assert len(report.data_landed_per_minute) == 2 and min(report.landed_per_minute) > 0
+    np.testing.assert_allclose(report.hand_speed_m_s, mean_hand_speed(obs))
+    np.testing.assert_allclose(report.data_hand_speed_m_s, mean_hand_speed(np.moveaxis(duo.obs, 0, 1)))

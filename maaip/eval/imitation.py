@@ -40,7 +40,8 @@ below it, so a long push counts once) and punches thrown per minute, for the rol
 the interaction data alike (a punch = a step where a hand reaches more than ``PUNCH_REACH_M``
 ahead of the pelvis, in the fighter's heading frame, after a step where neither did). A policy
 that keeps its guard and never throws reads well on the three scores above, since guard
-frames are most of the data; the punch rate shows it. Punches landed per minute, also for both:
+frames are most of the data; the punch rate and the mean hand speed (also beside the data's)
+show it. Punches landed per minute, also for both:
 a step where a fighter's glove comes within ``LANDED_GAP_M`` of the opponent's head, torso or
 pelvis geoms (the bodies damage is counted on) after a step where it was not, from the
 fighters' poses alone, so that the motion data, which has no forces, is measured the same way.
@@ -404,6 +405,25 @@ def hand_reach(obs: np.ndarray) -> np.ndarray:
     return np.maximum(*xs)
 
 
+def hand_speed(obs: np.ndarray) -> np.ndarray:
+    """(...,) mean speed (m/s) of the two hands, read from observations (..., >= 223): the
+    hands' linear velocities are world velocities expressed in the heading frame, so their
+    norms are the world speeds."""
+    from maaip.sim.humanoid import BODY_NAMES
+    from maaip.sim.observations import SELF_SPEC
+
+    start = SELF_SPEC.slices["body_linvel"].start  # all 15 bodies, BODY_NAMES order
+    speeds = [np.linalg.norm(obs[..., start + 3 * BODY_NAMES.index(h):start + 3 * BODY_NAMES.index(h) + 3], axis=-1)
+              for h in ("right_hand", "left_hand")]
+    return (speeds[0] + speeds[1]) / 2
+
+
+def mean_hand_speed(obs: np.ndarray) -> np.ndarray:
+    """(F,) each fighter's mean hand speed (m/s) over all steps; obs (..., F, >= 223)."""
+    speed = hand_speed(np.asarray(obs))
+    return speed.reshape(-1, speed.shape[-1]).mean(axis=0)
+
+
 def punches_per_minute(obs: np.ndarray, rate: float, done: np.ndarray | None = None,
                        reach: float = PUNCH_REACH_M) -> np.ndarray:
     """(F,) punches thrown per minute; obs (T, E, F, >= 223), ``done`` (T, E) as in :func:`hits_per_minute`."""
@@ -485,6 +505,9 @@ class ImitationReport:
     #: Punches thrown per minute by each fighter, and in the interaction data (empty without it).
     punches_per_minute: list[float]
     data_punches_per_minute: list[float]
+    #: Mean hand speed (m/s) of each fighter, and in the interaction data: "it just stands there" shows here.
+    hand_speed_m_s: list[float]
+    data_hand_speed_m_s: list[float]
     #: Punches landed per minute by each fighter, and in the interaction data (empty: not counted).
     landed_per_minute: list[float]
     data_landed_per_minute: list[float]
@@ -541,6 +564,8 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
         hits_per_minute=hits_per_minute(rollout.dealt, rollout.rate, hit_threshold, rollout.done).tolist(),
         punches_per_minute=punches_per_minute(rollout.obs, rollout.rate, rollout.done).tolist(),
         data_punches_per_minute=[] if interaction is None else dataset_punches_per_minute(interaction).tolist(),
+        hand_speed_m_s=mean_hand_speed(rollout.obs[keep]).tolist(),
+        data_hand_speed_m_s=[] if interaction is None else mean_hand_speed(np.moveaxis(interaction.obs, 0, 1)).tolist(),
         landed_per_minute=[] if rollout.qpos is None else landed_per_minute(rollout.qpos, rollout.rate, rollout.done).tolist(),
         data_landed_per_minute=[] if interaction is None else dataset_landed_per_minute(interaction).tolist(),
         steps=steps,
