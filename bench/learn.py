@@ -9,7 +9,9 @@ The discriminator rewards logged during training come from discriminators that t
 at iteration 0 they are untrained (every sample scores about the same), later they are sharp,
 so first-vs-last compares two different judges. The fair comparison is also printed: the
 *final* discriminators score rollouts of the iteration-0 policy and of the final policy, in
-the same seeded scenes (random starts, no reference states, sampled actions as in training).
+the same seeded scenes (random starts, no reference states, sampled actions as in training),
+with the policies' hand speed and punches thrown and landed per minute beside the interaction
+data's, and D^I's reward on the steps where a hand reaches out against the guard steps.
 The figure (last line) is the ratio of final to initial mean episode length.
 
     .venv/bin/python bench/learn.py --single ds.h5 --interaction duo.h5 [--minutes 20]
@@ -25,7 +27,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maaip.eval.imitation import mean_fighter_distance
+from maaip.data.datasets import read_interaction
+from maaip.eval.imitation import (
+    PUNCH_REACH_M, dataset_landed_per_minute, dataset_punches_per_minute, hand_reach, landed_per_minute,
+    mean_fighter_distance, mean_hand_speed, punches_per_minute,
+)
 from maaip.eval.rollout import collect_rollout
 from maaip.rl.demos import SELF_SIZE
 from maaip.rl.discriminator import disc_reward
@@ -55,9 +61,16 @@ def judged_by_final_discriminators(trainer: Trainer, policy_path: Path, n_envs: 
     motion = torch.cat([obs[..., :SELF_SIZE], nxt[..., :SELF_SIZE]], dim=-1)
     kind, scale = trainer.config.disc.loss, trainer.config.disc.reward_scale
     out = {"dm_reward": float(disc_reward(trainer.discs[0](motion), kind, scale).mean())}
+    interaction = []
     for i in range(2):
         x = torch.cat([obs[:, i], nxt[:, i, :SELF_SIZE]], dim=-1)
-        out[f"di{i}_reward"] = float(disc_reward(trainer.discs[1 + i](x), kind, scale).mean())
+        interaction.append(disc_reward(trainer.discs[1 + i](x), kind, scale).numpy())
+        out[f"di{i}_reward"] = float(interaction[-1].mean())
+    # Does D^I pay the policy's own punches? A collapsed guard-only policy shows reaching << guard.
+    reaching = hand_reach(record.obs[keep]) > PUNCH_REACH_M  # (N, F)
+    rewards = np.stack(interaction, axis=1)
+    out["di_reward_reaching"] = float(rewards[reaching].mean()) if reaching.any() else float("nan")
+    out["di_reward_guard"] = float(rewards[~reaching].mean())
     lengths = []  # of the episodes that ended within the rollout
     for e in range(n_envs):
         ends = np.flatnonzero(record.done[:, e])
@@ -67,6 +80,9 @@ def judged_by_final_discriminators(trainer: Trainer, policy_path: Path, n_envs: 
     out["fall_rate"] = float(falls / max(len(lengths), 1))
     out["falls_per_minute"] = float(falls / (record.done.size / record.rate / 60.0))
     out["fighter_distance"] = mean_fighter_distance(record.root_pos)
+    out["hand_speed_m_s"] = float(mean_hand_speed(record.obs[keep]).mean())
+    out["punches_per_minute"] = float(punches_per_minute(record.obs, record.rate, record.done).mean())
+    out["landed_per_minute"] = float(landed_per_minute(record.qpos, record.rate, record.done).mean())
     return out
 
 
@@ -114,6 +130,10 @@ def main() -> None:
     print(f"{'metric':<22}{'iteration 0':>12}{'final':>12}")
     for key in judged["final"]:
         print(f"{key:<22}{judged['iteration 0'][key]:>12.3f}{judged['final'][key]:>12.3f}")
+    duo = read_interaction(args.interaction)
+    print(f"the interaction data: hand_speed_m_s {mean_hand_speed(np.moveaxis(duo.obs, 0, 1)).mean():.3f}  "
+          f"punches_per_minute {dataset_punches_per_minute(duo).mean():.3f}  "
+          f"landed_per_minute {dataset_landed_per_minute(duo).mean():.3f}")
     print(f"episode length ratio last/first: {mean_of(last, 'episode_length') / mean_of(first, 'episode_length'):.2f}")
 
 
