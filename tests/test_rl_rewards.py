@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from maaip.rl.config import ConfigError, cpu_preset, dumps_toml, from_dict, load_toml, paper_preset
-from maaip.rl.mappo import bound_loss, gae
+from maaip.rl.mappo import bootstrap_values, bound_loss, gae
 from maaip.rl.networks import GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
@@ -75,6 +75,23 @@ def test_gae_by_hand() -> None:
     d0 = 1 + 0.9 * 1.0 - 0.5
     assert adv.squeeze().tolist() == pytest.approx([d0 + gamma * lam * d1, d1, d2])
     assert ret.squeeze().tolist() == pytest.approx((adv + v).squeeze().tolist())
+
+
+def test_only_the_fighter_that_fell_loses_its_future() -> None:
+    """Steps (T = 4) of one scene: inside the episode, a time limit, fighter 1 falls, a blow-up."""
+    next_v = torch.tensor([[[1.0, 2.0]], [[3.0, 4.0]], [[5.0, 6.0]], [[7.0, 8.0]]])
+    terminal_v = -next_v
+    truncated = torch.tensor([[False], [True], [False], [False]])
+    terminated = torch.tensor([[False], [False], [True], [False]])
+    blowup = torch.tensor([[False], [False], [False], [True]])
+    fell = torch.zeros((4, 1, 2), dtype=torch.bool)
+    fell[2, 0, 1] = True
+    out = bootstrap_values(next_v, terminal_v, truncated, terminated, blowup, fell)
+    assert out[:, 0].tolist() == [[1.0, 2.0], [-3.0, -4.0], [-5.0, 0.0], [0.0, 0.0]]
+    both = bootstrap_values(next_v, terminal_v, truncated, terminated, blowup)  # the fall ends both
+    assert both[:, 0].tolist() == [[1.0, 2.0], [-3.0, -4.0], [0.0, 0.0], [0.0, 0.0]]
+    fell[2, 0, 0] = True  # both fell
+    assert bootstrap_values(next_v, terminal_v, truncated, terminated, blowup, fell)[2, 0].tolist() == [0.0, 0.0]
 
 
 def test_normalizer_matches_numpy_over_batches() -> None:

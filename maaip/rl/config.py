@@ -119,6 +119,9 @@ class PPOConfig:
     #: 2 x kl_target the rate is divided by 1.5, below kl_target / 2 multiplied by 1.5 (within lr_bounds).
     kl_target: float = 0.0
     lr_bounds: list[float] = field(default_factory=lambda: [1e-6, 1e-3])
+    #: When one fighter falls, the other's value is bootstrapped (its episode was cut short, as by
+    #: a time limit); False: the fall is terminal for both (a knock-down costs the puncher its future).
+    bootstrap_at_opponent_fall: bool = True
 
 
 @dataclass

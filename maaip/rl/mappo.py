@@ -3,7 +3,8 @@
 Advantages: GAE(lambda) per fighter stream,
     delta_t = r_t + gamma V'_t - V(s_t),  A_t = delta_t + gamma lambda (1 - done_t) A_t+1,
 where V'_t = V(s_t+1) inside an episode, V(terminal state) after a time-limit truncation and
-0 after a fall. Value targets are the TD(lambda) returns R_t = A_t + V(s_t).
+0 after the fighter's own fall (see :func:`bootstrap_values`). Value targets are the TD(lambda)
+returns R_t = A_t + V(s_t).
 
 Loss per minibatch (advantages normalised over the batch):
     L = -E min(rho A, clip(rho, 1 - eps, 1 + eps) A) + c_v E (V_norm(s) - R_norm)^2
@@ -24,6 +25,32 @@ from maaip.rl import distributed as dist_utils
 from maaip.rl.config import PPOConfig
 from maaip.rl.networks import CentralValue, GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
+
+
+def bootstrap_values(next_values: torch.Tensor, terminal_values: torch.Tensor, truncated: torch.Tensor,
+                     terminated: torch.Tensor, blowup: torch.Tensor, fell: torch.Tensor | None = None
+                     ) -> torch.Tensor:
+    """V'_t of every fighter stream, (T, n, F), from V(s_t+1) ``next_values`` and V(terminal state)
+    ``terminal_values`` (T, n, F), the scene flags ``truncated``, ``terminated`` (by a fall) and
+    ``blowup`` (T, n), and which fighters fell, ``fell`` (T, n, F):
+
+        V'_t = 0                   if fighter f fell at t, or the scene blew up
+             = V(terminal state)   if the scene ended otherwise (time limit; the opponent's fall)
+             = V(s_t+1)            inside the episode.
+
+    A fall ends the scene for both fighters, but only the one that fell reached a terminal
+    state: for the other, it is the end of the recording, as a time limit is. Without
+    ``fell``, a fall is terminal for both fighters (a fighter then learns that a
+    knocked-down opponent costs it its future reward).
+    """
+    ended = truncated[..., None]
+    if fell is None:
+        final = (terminated | blowup)[..., None].expand_as(next_values)
+    else:
+        ended = ended | (terminated[..., None] & ~fell)
+        final = fell | blowup[..., None]
+    out = torch.where(ended, terminal_values, next_values)
+    return torch.where(final, torch.zeros_like(out), out)
 
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor, dones: torch.Tensor,

@@ -36,7 +36,7 @@ from maaip.rl.config import TrainConfig, from_dict, save_toml, to_dict
 from maaip.rl.demos import FULL_SIZE, SELF_SIZE, Demonstrations
 from maaip.rl.discriminator import Discriminator, discriminator_loss, disc_reward
 from maaip.rl.logging import DISC_TERMS, RunLogger
-from maaip.rl.mappo import MAPPO, PPOBatch, gae
+from maaip.rl.mappo import MAPPO, PPOBatch, bootstrap_values, gae
 from maaip.rl.networks import CentralValue, GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
@@ -169,7 +169,7 @@ class Trainer:
             "received": np.zeros((T, n, N_FIGHTERS)), "dealt": np.zeros((T, n, N_FIGHTERS)),
             "control": np.zeros((T, n, N_FIGHTERS)),
             "terminated": np.zeros((T, n), dtype=bool), "truncated": np.zeros((T, n), dtype=bool),
-            "blowup": np.zeros((T, n), dtype=bool),
+            "blowup": np.zeros((T, n), dtype=bool), "fallen": np.zeros((T, n, N_FIGHTERS), dtype=bool),
         }
         ended = {"length": [], "return": [], "fell": [], "received": [], "dealt": []}
         buf["done_ids"] = []
@@ -199,6 +199,7 @@ class Trainer:
             buf["terminated"][t] = result.terminated
             buf["truncated"][t] = result.truncated
             buf["blowup"][t] = result.blowup
+            buf["fallen"][t] = result.fallen
             if cfg.reward.control == "damage-min":
                 buf["control"][t] = damage_min_reward(result.damage.received, cfg.reward.damage_scale)
             elif cfg.reward.control == "damage-max":
@@ -380,8 +381,8 @@ class Trainer:
             truncated = torch.from_numpy(buf["truncated"]).to(dev)
             terminated = torch.from_numpy(buf["terminated"]).to(dev)
             blowup = torch.from_numpy(buf["blowup"]).to(dev)
-            next_values = torch.where(truncated[..., None], term_values, next_values)
-            next_values = torch.where((terminated | blowup)[..., None], torch.zeros_like(next_values), next_values)
+            fell = torch.from_numpy(buf["fallen"]).to(dev) if cfg.ppo.bootstrap_at_opponent_fall else None
+            next_values = bootstrap_values(next_values, term_values, truncated, terminated, blowup, fell)
             done = truncated | terminated | blowup
             advantages, returns = gae(reward.to(dev), values, next_values, done, cfg.ppo.gamma, cfg.ppo.lam)
         keep = keep.to(dev)
