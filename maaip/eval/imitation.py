@@ -432,10 +432,14 @@ def punches_per_minute(obs: np.ndarray, rate: float, done: np.ndarray | None = N
 
 def dataset_punches_per_minute(interaction: InteractionDataset, reach: float = PUNCH_REACH_M) -> np.ndarray:
     """(F,) punches per minute in an interaction dataset, each clip counted on its own."""
-    clip = np.asarray(interaction.clip_index)
-    done = np.append(clip[1:] != clip[:-1], True)[:, None]  # (N, 1): last transition of each clip
     obs = np.moveaxis(interaction.obs, 0, 1)[:, None]  # (N, 1, F, 274)
-    return punches_per_minute(obs, interaction.pairs[0][0].rate, done, reach)
+    return punches_per_minute(obs, interaction.pairs[0][0].rate, _clip_ends(interaction), reach)
+
+
+def _clip_ends(interaction: InteractionDataset) -> np.ndarray:
+    """(N, 1) ``done`` of a dataset read as one scene: True at the last transition of each clip."""
+    clip = np.asarray(interaction.clip_index)
+    return np.append(clip[1:] != clip[:-1], True)[:, None]
 
 
 def landed(qpos: np.ndarray, gap: float = LANDED_GAP_M) -> np.ndarray:
@@ -458,9 +462,8 @@ def landed_per_minute(qpos: np.ndarray, rate: float, done: np.ndarray | None = N
 
 def dataset_landed_per_minute(interaction: InteractionDataset, gap: float = LANDED_GAP_M) -> np.ndarray:
     """(F,) punches landed per minute in an interaction dataset's paired states, each clip on its own."""
-    clip = np.asarray(interaction.clip_index)
-    done = np.append(clip[1:] != clip[:-1], True)[:, None]
-    return landed_per_minute(np.asarray(interaction.qpos)[:, None], interaction.pairs[0][0].rate, done, gap)
+    return landed_per_minute(np.asarray(interaction.qpos)[:, None], interaction.pairs[0][0].rate,
+                             _clip_ends(interaction), gap)
 
 
 # ---------------------------------------------------------------------------- the report
