@@ -335,16 +335,47 @@ def report_imitation(
     run: Annotated[str, typer.Argument(help="A trained run folder.")],
     single: Annotated[str, typer.Option(help="The single-actor dataset (ds.h5).")],
     interaction: Annotated[str, typer.Option(help="The interaction dataset (duo.h5).")],
+    envs: Annotated[int, typer.Option(help="Seeded scenes rolled out.", min=1)] = 8,
+    steps: Annotated[int, typer.Option(help="Policy steps per scene.", min=1)] = 300,
+    seed: Annotated[int, typer.Option(help="Seed of the scenes.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Discriminator-free imitation scores of a run's rollouts against the datasets."""
     from maaip.eval.imitation import report_imitation_run
 
     try:
-        report = report_imitation_run(run, single, interaction)
+        report = report_imitation_run(run, single, interaction, envs=envs, steps=steps, seed=seed)
     except MaaipError as exc:
         fail(str(exc))
-    typer.echo(json.dumps(report.to_dict()) if as_json else json.dumps(report.to_dict(), indent=2))
+    if as_json:
+        typer.echo(json.dumps(report.to_dict()))
+        return
+    _print_imitation(report, run)
+
+
+def _print_imitation(report, run: str) -> None:
+    scores = Table(title=f"imitation of {run} ({report.envs} scenes x {report.steps} steps)")
+    for column in ("score", "single-actor data", "interaction data"):
+        scores.add_column(column, justify="left" if column == "score" else "right")
+    priors = (report.single, report.interaction)
+    rows = (("nearest-neighbour ratio (1 = data)", lambda p: f"{p.nearest_neighbour.ratio:.2f}"),
+            ("classifier accuracy (0.5 = data)", lambda p: f"{p.classifier.accuracy:.3f}"),
+            ("linear-probe accuracy", lambda p: f"{p.classifier.linear_accuracy:.3f}"),
+            ("clip coverage", lambda p: f"{p.coverage.clips_won} of {p.coverage.n_clips}"))
+    for label, cell in rows:
+        scores.add_row(label, *("-" if p is None else cell(p) for p in priors))
+    console.print(scores)
+    engagement = Table(title=f"engagement (fighters {report.mean_distance_m:.2f} m apart on average)")
+    for column in ("per fighter", "f0", "f1", "data f0", "data f1"):
+        engagement.add_column(column, justify="left" if column == "per fighter" else "right")
+    for label, rollout, data in (("falls / min", report.falls_per_minute, []),
+                                 ("hits / min (> 10 N)", report.hits_per_minute, []),
+                                 ("hand speed (m/s)", report.hand_speed_m_s, report.data_hand_speed_m_s),
+                                 ("punches thrown / min", report.punches_per_minute, report.data_punches_per_minute),
+                                 ("punches landed / min", report.landed_per_minute, report.data_landed_per_minute)):
+        cells = [f"{v:.2f}" for v in rollout] or ["-", "-"]
+        engagement.add_row(label, *cells, *([f"{v:.2f}" for v in data] or ["-", "-"]))
+    console.print(engagement)
 
 
 def _print_results(results: list, columns: list[tuple[str, str]], title: str) -> None:
