@@ -41,10 +41,10 @@ the interaction data alike (a punch = a step where a hand reaches more than ``PU
 ahead of the pelvis, in the fighter's heading frame, after a step where neither did). A policy
 that keeps its guard and never throws reads well on the three scores above, since guard
 frames are most of the data; the punch rate and the mean hand speed (also beside the data's)
-show it. Punches landed per minute, also for both:
-a step where a fighter's glove comes within ``LANDED_GAP_M`` of the opponent's head, torso or
-pelvis geoms (the bodies damage is counted on) after a step where it was not, from the
-fighters' poses alone, so that the motion data, which has no forces, is measured the same way.
+show it. Punches landed per minute, for both too: a step where a fighter's glove comes within
+``LANDED_GAP_M`` of the opponent's head, torso or pelvis geoms (the bodies damage is counted
+on) after a step where it was not, judged from the fighters' poses alone, so that the motion
+data, which has no forces, is measured the same way.
 """
 
 from __future__ import annotations
