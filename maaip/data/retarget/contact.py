@@ -264,7 +264,7 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
 
 
 __all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
-           "deepest", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
+           "deepest", "glove_gap", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
 
 
 def glove_gap(qpos_a: np.ndarray, qpos_b: np.ndarray) -> np.ndarray:
