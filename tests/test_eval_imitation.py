@@ -233,6 +233,7 @@ def test_glove_gap_is_mujocos_distance_to_the_opponents_head_torso_and_pelvis() 
     expected = np.array(expected)
     assert (expected < LANDED_GAP_M).any() and (expected > 0.1).any()  # touches and misses both tested
     np.testing.assert_allclose(glove_gap(qpos[:, 0], qpos[:, 1]), expected, atol=1e-6)
+    np.testing.assert_array_equal(landed(qpos)[:, 0], expected < LANDED_GAP_M)  # landed reads the same gaps
 
 
 def test_landed_punches_count_touch_onsets_in_rollouts_and_clips() -> None:

@@ -393,28 +393,31 @@ def onsets_per_minute(active: np.ndarray, rate: float, done: np.ndarray | None =
     return (active & ~before).sum(axis=(0, 1)) / minutes
 
 
-def hand_reach(obs: np.ndarray) -> np.ndarray:
-    """(...,) how far (m) the farther-forward hand is ahead of the pelvis: the larger x of the two
-    hands' positions in the observer's heading frame, read from observations (..., >= 223)."""
+_HANDS = ("right_hand", "left_hand")
+
+
+def _body_vector(obs: np.ndarray, block: str, body: str) -> np.ndarray:
+    """(..., 3) one body's vector of a self-observation block (``body_pos`` holds the 14 non-root
+    bodies, ``body_linvel`` all 15, both in BODY_NAMES order) from observations (..., >= 223)."""
     from maaip.sim.humanoid import BODY_NAMES
     from maaip.sim.observations import SELF_SPEC
 
-    start = SELF_SPEC.slices["body_pos"].start
-    # body_pos holds the 14 non-root bodies in BODY_NAMES order, 3 coordinates each.
-    xs = [obs[..., start + 3 * (BODY_NAMES.index(hand) - 1)] for hand in ("right_hand", "left_hand")]
-    return np.maximum(*xs)
+    index = BODY_NAMES.index(body) - (1 if block == "body_pos" else 0)
+    start = SELF_SPEC.slices[block].start + 3 * index
+    return obs[..., start:start + 3]
+
+
+def hand_reach(obs: np.ndarray) -> np.ndarray:
+    """(...,) how far (m) the farther-forward hand is ahead of the pelvis: the larger x of the two
+    hands' positions in the observer's heading frame, read from observations (..., >= 223)."""
+    return np.maximum(*(_body_vector(obs, "body_pos", hand)[..., 0] for hand in _HANDS))
 
 
 def hand_speed(obs: np.ndarray) -> np.ndarray:
     """(...,) mean speed (m/s) of the two hands, read from observations (..., >= 223): the
     hands' linear velocities are world velocities expressed in the heading frame, so their
     norms are the world speeds."""
-    from maaip.sim.humanoid import BODY_NAMES
-    from maaip.sim.observations import SELF_SPEC
-
-    start = SELF_SPEC.slices["body_linvel"].start  # all 15 bodies, BODY_NAMES order
-    speeds = [np.linalg.norm(obs[..., start + 3 * BODY_NAMES.index(h):start + 3 * BODY_NAMES.index(h) + 3], axis=-1)
-              for h in ("right_hand", "left_hand")]
+    speeds = [np.linalg.norm(_body_vector(obs, "body_linvel", hand), axis=-1) for hand in _HANDS]
     return (speeds[0] + speeds[1]) / 2
 
 
@@ -445,13 +448,15 @@ def _clip_ends(interaction: InteractionDataset) -> np.ndarray:
 def landed(qpos: np.ndarray, gap: float = LANDED_GAP_M) -> np.ndarray:
     """(..., 2) bool: fighter f's glove is within ``gap`` (m) of the other fighter's head, torso or
     pelvis; qpos (..., 2, 35) of the two fighters of a scene."""
-    from maaip.data.retarget.contact import glove_gap
+    from maaip.data.fk import forward_kinematics_qpos
+    from maaip.data.retarget.contact import nearest_glove_gap
 
     qpos = np.asarray(qpos, dtype=np.float64)
     if qpos.shape[-2] != 2:
         raise ValueError(f"landed punches need the two fighters' qpos (..., 2, 35), got {qpos.shape}")
-    a, b = qpos[..., 0, :], qpos[..., 1, :]
-    return np.stack([glove_gap(a, b) < gap, glove_gap(b, a) < gap], axis=-1)
+    kin_a, kin_b = (forward_kinematics_qpos(qpos[..., f, :].reshape(-1, 35)) for f in (0, 1))  # each posed once
+    gaps = torch.stack([nearest_glove_gap(kin_a, kin_b), nearest_glove_gap(kin_b, kin_a)], dim=-1).numpy()
+    return gaps.reshape(*qpos.shape[:-2], 2) < gap
 
 
 def landed_per_minute(qpos: np.ndarray, rate: float, done: np.ndarray | None = None,

@@ -129,16 +129,20 @@ def pair_depths(kin_a: Kinematics, kin_b: Kinematics) -> tuple[torch.Tensor, tor
     return depth.reshape(n, g, g), ca.reshape(n, g, g, 3), cb.reshape(n, g, g, 3)
 
 
-def listed_pair_depths(kin_a: Kinematics, kin_b: Kinematics, geom_a: torch.Tensor, geom_b: torch.Tensor
-                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`pair_depths` of the P listed pairs (geom_a[p] of A, geom_b[p] of B) only: (T, P), (T, P, 3) x 2."""
+def listed_pair_depths(kin_a: Kinematics, kin_b: Kinematics, geom_a: torch.Tensor, geom_b: torch.Tensor,
+                       with_tolerance: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`pair_depths` of the P listed pairs (geom_a[p] of A, geom_b[p] of B) only: (T, P), (T, P, 3) x 2;
+    ``with_tolerance=False``: the raw depth r_i + r_j − |c_i − c_j|, no glove allowance deducted."""
     geoms = swept_spheres()
     a0, a1 = world_segments(kin_a, geoms)
     b0, b1 = world_segments(kin_b, geoms)
     ca, cb = closest_points(a0[:, geom_a], a1[:, geom_a], b0[:, geom_b], b1[:, geom_b])
     dist = torch.linalg.norm(ca - cb, dim=-1)
     radius = torch.as_tensor(geoms.radius, dtype=dist.dtype)
-    return radius[geom_a] + radius[geom_b] - dist - pair_tolerance(geom_a, geom_b).to(dist.dtype), ca, cb
+    depth = radius[geom_a] + radius[geom_b] - dist
+    if with_tolerance:
+        depth = depth - pair_tolerance(geom_a, geom_b).to(dist.dtype)
+    return depth, ca, cb
 
 
 def pair_tolerance(geom_a: torch.Tensor, geom_b: torch.Tensor) -> torch.Tensor:
@@ -165,9 +169,7 @@ def deepest(kin_a: Kinematics, kin_b: Kinematics, with_tolerance: bool) -> torch
     geom_a, geom_b = candidate_pairs(kin_a, kin_b)
     if len(geom_a) == 0:
         return torch.zeros(kin_a.pos.shape[0], dtype=kin_a.pos.dtype)
-    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
-    if not with_tolerance:
-        depth = depth + pair_tolerance(geom_a, geom_b).to(depth.dtype)
+    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b, with_tolerance)
     return depth.amax(1).clamp_min(0.0)
 
 
@@ -263,23 +265,27 @@ def refine_pair(targets_a: Targets, pose_a: Pose, targets_b: Targets, pose_b: Po
     return pose_a, pose_b
 
 
-__all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
-           "deepest", "glove_gap", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
-
-
-def glove_gap(qpos_a: np.ndarray, qpos_b: np.ndarray) -> np.ndarray:
-    """(...,) smallest surface gap (m; negative: overlap) between A's gloves and B's head, torso and
-    pelvis geoms (the bodies damage is counted on), for qpos (..., 35) of the two fighters."""
-    from maaip.data.fk import forward_kinematics_qpos
-
+def nearest_glove_gap(kin_a: Kinematics, kin_b: Kinematics) -> torch.Tensor:
+    """(T,) smallest surface gap (m; negative: overlap) between A's gloves and B's head, torso and
+    pelvis geoms (the bodies damage is counted on); no glove allowance deducted."""
     geoms = swept_spheres()
     gloves = np.flatnonzero(geoms.glove)
     targets = np.flatnonzero(np.isin(geoms.body, [BODY_NAMES.index(b) for b in DAMAGE_BODIES]))
     geom_a = torch.as_tensor(np.repeat(gloves, len(targets)))
     geom_b = torch.as_tensor(np.tile(targets, len(gloves)))
+    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b, with_tolerance=False)
+    return -depth.amax(1)
+
+
+def glove_gap(qpos_a: np.ndarray, qpos_b: np.ndarray) -> np.ndarray:
+    """(...,) :func:`nearest_glove_gap` of two fighters' qpos (..., 35)."""
+    from maaip.data.fk import forward_kinematics_qpos
+
     lead = np.shape(qpos_a)[:-1]
-    kin_a = forward_kinematics_qpos(np.reshape(qpos_a, (-1, 35)))
-    kin_b = forward_kinematics_qpos(np.reshape(qpos_b, (-1, 35)))
-    depth, _, _ = listed_pair_depths(kin_a, kin_b, geom_a, geom_b)
-    depth = depth + pair_tolerance(geom_a, geom_b).to(depth.dtype)  # the raw overlap, no allowance
-    return (-depth.amax(1)).numpy().reshape(lead)
+    kin_a, kin_b = (forward_kinematics_qpos(np.reshape(q, (-1, 35))) for q in (qpos_a, qpos_b))
+    return nearest_glove_gap(kin_a, kin_b).numpy().reshape(lead)
+
+
+__all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
+           "deepest", "glove_gap", "nearest_glove_gap", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
+
