@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup gl-libs test demo bench clean
+.PHONY: setup gl-libs test demo bench device-wheels clean
 
 setup: $(STAMP) gl-libs
 
@@ -52,6 +52,19 @@ bench: setup
 	$(BIN)/python bench/ingest.py
 	$(BIN)/python bench/retarget.py
 	$(BIN)/python bench/train.py
+
+# Python 3.12 wheels, at this venv's versions, of what a bare PyTorch-with-CUDA image lacks, for
+# bench/device_check.sh on a GPU machine that has no network (it installs them from .whl/).
+DEVICE_WHEELS := mujoco mujoco-core mujoco-studio glfw pyopengl c3d ezc3d
+device-wheels: setup
+	rm -rf .whl && mkdir -p .whl
+	for p in $(DEVICE_WHEELS); do \
+	  v=$$($(BIN)/python -c "import importlib.metadata as m; print(m.version('$$p'))") || exit 1; \
+	  $(BIN)/pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+	    --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+	    --platform manylinux2014_x86_64 -d .whl "$$p==$$v" || exit 1; \
+	done
+	@ls .whl
 
 clean:
 	rm -rf $(VENV) build *.egg-info
