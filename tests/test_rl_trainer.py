@@ -166,3 +166,18 @@ def test_heading_task_with_lsgan_and_bf16(datasets, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="heading"):
         policy.act(obs)
     assert policy.act(obs, heading=np.tile([1.0, 0.0], (3, 2, 1))).shape == (3, 2, 28)
+
+
+@pytest.mark.parametrize("statistics", ["mixture", "demonstrations"])
+def test_interaction_statistics_from_demonstrations_stay_fixed(datasets, tmp_path: Path, statistics: str) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    c = tiny_config(iterations=2)
+    trainer = Trainer(replace(c, disc=replace(c.disc, interaction_statistics=statistics)), demos, tmp_path / "run")
+    start = [(d.normalizer.count.clone(), d.normalizer.mean.clone()) for d in trainer.discs]
+    for d, data in zip(trainer.discs, trainer.demo_tensors):  # every discriminator starts on its own data
+        assert torch.allclose(d.normalizer.mean, data.double().mean(0))
+    trainer.train()
+    moved = [not torch.equal(d.normalizer.mean, mean) or d.normalizer.count != count
+             for d, (count, mean) in zip(trainer.discs, start)]
+    # D^M always takes the agents in; D^I_0 and D^I_1 only under the mixture.
+    assert moved == [True, statistics == "mixture", statistics == "mixture"]

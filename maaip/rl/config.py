@@ -14,6 +14,7 @@ from maaip.errors import MaaipError, read_toml
 
 CONTROL_TASKS = ("none", "damage-min", "damage-max", "heading")
 DISC_LOSSES = ("gail", "lsgan")
+DISC_STATISTICS = ("mixture", "demonstrations")
 
 
 class ConfigError(MaaipError):
@@ -73,6 +74,11 @@ class DiscConfig:
     replay_size: int = 200_000
     replay_keep_probability: float = 0.01
     reward_scale: float = 2.0
+    #: Input statistics of the interaction discriminators: "mixture" (agent and demonstration
+    #: samples in equal parts, updated every iteration) or "demonstrations" (the interaction
+    #: data's own, fixed). Fixed data statistics measure the opponent's place in the data's own
+    #: spread (about 0.4 m), not in the agents' (about 0.8 m), so distance counts for more.
+    interaction_statistics: str = "mixture"
 
 
 @dataclass
@@ -137,6 +143,9 @@ class TrainConfig:
     def validate(self) -> "TrainConfig":
         if self.reward.control not in CONTROL_TASKS:
             raise ConfigError(f"reward.control must be one of {', '.join(CONTROL_TASKS)}, got {self.reward.control!r}")
+        if self.disc.interaction_statistics not in DISC_STATISTICS:
+            raise ConfigError(f"disc.interaction_statistics must be one of {', '.join(DISC_STATISTICS)}, "
+                              f"got {self.disc.interaction_statistics!r}")
         if self.disc.loss not in DISC_LOSSES:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:

@@ -247,8 +247,11 @@ class Trainer:
     @torch.no_grad()
     def _update_disc_normalizers(self, agent_inputs: list[torch.Tensor], keep: torch.Tensor) -> None:
         """Merge this rollout's agent inputs and as many random demonstrations into each
-        discriminator's input statistics (a balanced mixture), before scoring them."""
-        for k, (disc, demo) in enumerate(zip(self.discs, self.demo_tensors)):
+        discriminator's input statistics (a balanced mixture), before scoring them; the
+        interaction discriminators keep their data statistics under ``interaction_statistics =
+        "demonstrations"``."""
+        mixed = 1 if self.config.disc.interaction_statistics == "demonstrations" else len(self.discs)
+        for k, (disc, demo) in enumerate(zip(self.discs[:mixed], self.demo_tensors[:mixed])):
             agent = agent_inputs[k][keep].reshape(-1, disc.in_size).to(self.device)
             picks = torch.randint(0, len(demo), (len(agent),), generator=self.generator).to(demo.device)
             disc.normalizer.update(torch.cat([agent, demo[picks]]))
