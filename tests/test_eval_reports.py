@@ -116,4 +116,3 @@ def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     assert result.exit_code == 0, result.output
     assert "2 scenes x 40 steps" in result.stdout and "punches landed / min" in result.stdout
     assert f"{report['interaction']['nearest_neighbour']['ratio']:.2f}" in result.stdout  # the same seeded scenes
-

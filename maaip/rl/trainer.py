@@ -250,8 +250,10 @@ class Trainer:
         discriminator's input statistics (a balanced mixture), before scoring them; the
         interaction discriminators keep their data statistics under ``interaction_statistics =
         "demonstrations"``."""
-        mixed = 1 if self.config.disc.interaction_statistics == "demonstrations" else len(self.discs)
-        for k, (disc, demo) in enumerate(zip(self.discs[:mixed], self.demo_tensors[:mixed])):
+        fixed_interaction = self.config.disc.interaction_statistics == "demonstrations"
+        for k, (disc, demo) in enumerate(zip(self.discs, self.demo_tensors)):
+            if k > 0 and fixed_interaction:  # discs[1:] are D^I_0, D^I_1
+                continue
             agent = agent_inputs[k][keep].reshape(-1, disc.in_size).to(self.device)
             picks = torch.randint(0, len(demo), (len(agent),), generator=self.generator).to(demo.device)
             disc.normalizer.update(torch.cat([agent, demo[picks]]))

@@ -288,4 +288,3 @@ def glove_gap(qpos_a: np.ndarray, qpos_b: np.ndarray) -> np.ndarray:
 
 __all__ = ["GLOVE_TOLERANCE", "REFINE_DEPTH", "SweptSpheres", "candidate_pairs", "closest_points", "contact_residuals",
            "deepest", "glove_gap", "nearest_glove_gap", "penetration", "pose_penetration", "refine_pair", "swept_spheres"]
-
