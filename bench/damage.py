@@ -14,8 +14,14 @@ The three are evaluated with :func:`maaip.eval.reports.evaluate_runs` on the sam
 
 The figure (last line) is whether the paper's direction holds: per fighter, damage received
 by the damage-min run below the imitation run's, and damage dealt by the damage-max run above
-it (4 comparisons). ``--imitation-run DIR`` skips the shared run and continues an existing
-imitation-only run (its datasets as its checkpoint names them, unless given). Training runs one
+it (4 comparisons), and how many of them hold beyond the choice of starts: a paired bootstrap
+over the shared episodes (:func:`maaip.eval.reports.paired_bootstrap_below`) puts P >= 0.95 on
+them. The per-episode sums are heavy-tailed (most episodes without contact, a few clinches with
+thousands of newtons), so the default is 256 episodes rather than the paper's 32: at 32, single
+episodes decided the comparisons. ``--imitation-run DIR`` skips the shared run and continues an existing
+imitation-only run (its datasets as its checkpoint names them, unless given);
+``--evaluate-only --work DIR`` trains nothing and evaluates the continuations of an earlier
+run again (e.g. with more episodes or another seed). Training runs one
 process at a time; smoke size:
 ``--iterations 2 --extra 2 --episodes 2 --length 20``.
 """
@@ -29,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from maaip.eval.reports import RunResult, evaluate_runs, write_damage_report
+from maaip.eval.reports import RunResult, evaluate_runs, paired_bootstrap_below, write_damage_report
 from maaip.rl.config import cpu_preset
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation
@@ -65,24 +71,53 @@ def print_table(results: list[RunResult]) -> None:
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
           "(mean ± std; an episode ends at the first fall)")
     header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
-        + f"{'falls f0/f1':>14}"
+        + f"{'hit f0/f1':>12}{'falls f0/f1':>14}"
     print(header)
     for r in results:
         cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
-        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{r.falls[0]:>7}/{r.falls[1]}")
+        hit = r.episodes_hit or [0, 0]
+        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hit[0]:>7}/{hit[1]:<4}"
+              f"{r.falls[0]:>9}/{r.falls[1]}")
+    print("(hit: episodes in which the fighter received any damage)")
 
 
-def direction(results: list[RunResult]) -> list[tuple[str, bool]]:
-    """The paper's four comparisons: min received < imitation received, max dealt > imitation dealt."""
+def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
+    """The paper's four comparisons (min received < imitation received, max dealt > imitation dealt),
+    each with its paired-bootstrap probability over the shared episodes."""
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
+
+    def column(values: list[list[float]] | None, f: int) -> list[float]:
+        return [episode[f] for episode in values or []]
+
     checks = []
     for f in range(2):
+        p = paired_bootstrap_below(column(low.received_per_episode, f), column(base.received_per_episode, f))
         checks.append((f"fighter {f}: damage-min received {low.received[f]:.1f} < imitation {base.received[f]:.1f}",
-                       low.received[f] < base.received[f]))
+                       low.received[f] < base.received[f], p))
+        p = paired_bootstrap_below(column(base.dealt_per_episode, f), column(high.dealt_per_episode, f))
         checks.append((f"fighter {f}: damage-max dealt {high.dealt[f]:.1f} > imitation {base.dealt[f]:.1f}",
-                       high.dealt[f] > base.dealt[f]))
+                       high.dealt[f] > base.dealt[f], p))
     return checks
+
+
+def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int, out: Path,
+                        timings: dict[str, float]) -> None:
+    """Evaluate the three continuations on shared starts, write and print the table and the figure."""
+    t = time.perf_counter()
+    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed)
+    timings["evaluation"] = time.perf_counter() - t
+    print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
+    files = write_damage_report(results, out)
+    print_table(results)
+    print("wrote " + ", ".join(str(p) for p in files.paths()))
+    checks = direction(results)
+    for text, ok, p in checks:
+        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.2f})")
+    held = sum(ok for _, ok, _ in checks)
+    sure = sum(p >= 0.95 for _, _, p in checks)
+    print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "
+          f"{sure}/4 with bootstrap P >= 0.95 ({'holds for both fighters' if sure == 4 else 'does not hold'})")
 
 
 def main() -> None:
@@ -102,14 +137,26 @@ def main() -> None:
     parser.add_argument("--control-ramp", type=int, default=None,
                         help="iterations over which the control reward ramps in (default: min(preset's, M/2))")
     parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
-    parser.add_argument("--episodes", type=int, default=32)
+    parser.add_argument("--episodes", type=int, default=256,
+                        help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (the same starts for every run)")
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: WORK/reports)")
     parser.add_argument("--print-every", type=int, default=10)
+    parser.add_argument("--evaluate-only", action="store_true",
+                        help="train nothing: evaluate the continuations an earlier run left in --work")
     args = parser.parse_args()
     if (args.single is None) != (args.interaction is None):
         parser.error("--single and --interaction go together")
+    if args.evaluate_only:
+        if args.work is None:
+            parser.error("--evaluate-only needs --work, the folder of an earlier bench run")
+        runs = [args.work / f"cont-{control}" for control in CONTROLS]
+        missing = [str(r) for r in runs if not r.is_dir()]
+        if missing:
+            parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
+        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {})
+        return
 
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
@@ -163,19 +210,7 @@ def main() -> None:
             trainer.train()
             timings[control] = time.perf_counter() - t
             runs.append(run)
-        t = time.perf_counter()
-        results = evaluate_runs(runs, episodes=args.episodes, length=args.length, seed=args.seed)
-        timings["evaluation"] = time.perf_counter() - t
-        print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
-        files = write_damage_report(results, args.out or work / "reports")
-        print_table(results)
-        print("wrote " + ", ".join(str(p) for p in files.paths()))
-        checks = direction(results)
-        for text, ok in checks:
-            print(f"  {'yes' if ok else 'NO '}  {text}")
-        held = sum(ok for _, ok in checks)
-        print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold"
-              f" ({'holds for both fighters' if held == 4 else 'does not hold'})")
+        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings)
 
 
 if __name__ == "__main__":

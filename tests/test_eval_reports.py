@@ -44,11 +44,31 @@ def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path
     # Whatever fighter 0 received, fighter 1 dealt (same episodes, same contacts).
     assert run["received"][0] == pytest.approx(run["dealt"][1]) and run["received"][1] == pytest.approx(run["dealt"][0])
     assert min(run["received"]) >= 0
+    # The per-episode sums behind the means, and the episodes with any hit.
+    per_episode = np.array(run["received_per_episode"])
+    assert per_episode.shape == (3, 2)
+    np.testing.assert_allclose(per_episode.mean(0), run["received"])
+    np.testing.assert_allclose(np.array(run["dealt_per_episode"]), per_episode[:, ::-1])
+    assert run["episodes_hit"] == (per_episode > 0).sum(0).tolist()
     again = json.loads(runner.invoke(app, args).stdout)
     assert again == report  # same seeded starts, deterministic means
     for suffix in ("csv", "md", "json", "png"):
         assert (tmp_path / f"damage.{suffix}").stat().st_size > 0
     assert "none" in (tmp_path / "damage.md").read_text()
+
+
+def test_paired_bootstrap_counts_resamples_with_the_lower_mean() -> None:
+    from maaip.eval.reports import ReportError, paired_bootstrap_below
+
+    below = np.arange(32.0)
+    assert paired_bootstrap_below(below, below + 1) == 1.0
+    assert paired_bootstrap_below(below, below) == 0.0  # ties are not below
+    assert paired_bootstrap_below(np.zeros(32), np.zeros(32)) == 0.0
+    # One heavy episode: mean(a) < mean(b) = 1 only in resamples that skip it, (31/32)^32 = 0.362.
+    heavy = np.r_[np.zeros(31), 100.0]
+    assert paired_bootstrap_below(heavy, np.ones(32), resamples=4000) == pytest.approx((31 / 32) ** 32, abs=0.03)
+    with pytest.raises(ReportError, match="equal-length"):
+        paired_bootstrap_below(np.zeros(3), np.zeros(4))
 
 
 def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:

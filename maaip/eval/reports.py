@@ -6,7 +6,10 @@ positions and orientations, drawn from ``seed``), with deterministic policy mean
 Damage: ``episodes`` scenes run for up to ``length`` policy steps; an episode ends at the
 first fall of either fighter (as in training). Per fighter, the cumulative contact normal
 force received on head, torso and pelvis (N) over the episode, and the same dealt to the
-opponent, averaged over episodes (std as spread).
+opponent, averaged over episodes (std as spread), and the number of episodes in which each
+fighter was hit at all. These sums are heavy-tailed (a clinch or a fall onto the opponent
+adds thousands of newtons in one episode), so comparisons between runs are best read with
+:func:`paired_bootstrap_below` on the per-episode sums.
 
 Heading: each fighter gets a target direction, redrawn as in training; its normalised
 task return is the mean per-step heading reward (:func:`maaip.rl.rewards.heading_reward`,
@@ -46,6 +49,11 @@ class RunResult:
     dealt: list[float]
     dealt_std: list[float]
     falls: list[int]
+    #: episodes in which each fighter received any damage
+    episodes_hit: list[int] | None = None
+    #: per episode and fighter, (episodes, 2): the sums behind the means
+    received_per_episode: list[list[float]] | None = None
+    dealt_per_episode: list[list[float]] | None = None
     heading_return: list[float] | None = None
     heading_return_std: list[float] | None = None
     iteration: int = 0
@@ -120,6 +128,8 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             received=received.mean(0).tolist(), received_std=received.std(0).tolist(),
             dealt=dealt.mean(0).tolist(), dealt_std=dealt.std(0).tolist(),
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
+            episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
+            received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
         )
         if heading:
             normalised = sums["heading"] / np.maximum(sums["steps"], 1)[:, None]
@@ -129,9 +139,25 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
     return results
 
 
+def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, seed: int = 0) -> float:
+    """Share of bootstrap resamples in which mean(a) < mean(b), for per-episode sums on shared starts.
+
+    ``a`` and ``b`` (E,) come from the same E seeded starts, so episodes are resampled as pairs:
+    indices i_1..i_E drawn with replacement, then the means of a[i] and b[i] compared. A value
+    near 1 says a's mean is below b's beyond what the choice of starts explains; ties (e.g. both
+    all zero) count as not below.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
+        raise ReportError(f"need two equal-length per-episode series, got shapes {a.shape} and {b.shape}")
+    idx = np.random.default_rng(seed).integers(0, len(a), size=(resamples, len(a)))
+    return float((a[idx].mean(1) < b[idx].mean(1)).mean())
+
+
 def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
-             "dealt": r.dealt, "dealt_std": r.dealt_std, "falls": [float(x) for x in r.falls]} for r in results]
+             "dealt": r.dealt, "dealt_std": r.dealt_std, "falls": [float(x) for x in r.falls],
+             "episodes_hit": [float(x) for x in r.episodes_hit or [0, 0]]} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
                        f"{results[0].length} steps", chart="received", error="received_std", label="control",
                        ylabel="damage received (N)")
