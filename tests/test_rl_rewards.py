@@ -152,6 +152,8 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"reward": {"control": "dance"}})
     with pytest.raises(ConfigError, match="disc.interaction_statistics"):
         from_dict({"disc": {"interaction_statistics": "agents"}})
+    with pytest.raises(ConfigError, match="disc.interaction_statistics_from"):
+        from_dict({"disc": {"interaction_statistics_from": -1}})
     with pytest.raises(ConfigError, match="must be int"):
         from_dict({"run": {"n_envs": "many"}})
     (tmp_path / "bad.toml").write_text("[run\n")

@@ -181,3 +181,30 @@ def test_interaction_statistics_from_demonstrations_stay_fixed(datasets, tmp_pat
              for d, (count, mean) in zip(trainer.discs, start)]
     # D^M always takes the agents in; D^I_0 and D^I_1 only under the mixture.
     assert moved == [True, statistics == "mixture", statistics == "mixture"]
+
+
+def test_interaction_statistics_switch_to_the_data_at_an_iteration_and_resume_exactly(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+
+    def config(iterations: int):
+        c = tiny_config(iterations=iterations)
+        return replace(c, disc=replace(c.disc, interaction_statistics="demonstrations", interaction_statistics_from=1))
+
+    before = Trainer(config(1), demos, tmp_path / "before")
+    before.train()  # iteration 0 comes before the switch: the mixture took agents in
+    assert all(d.normalizer.count > len(data) for d, data in zip(before.discs[1:], before.demo_tensors[1:]))
+    straight = Trainer(config(4), demos, tmp_path / "a")
+    straight.train()
+    for d, data in zip(straight.discs[1:], straight.demo_tensors[1:]):  # from iteration 1: the data's alone
+        assert d.normalizer.count == len(data)
+        assert torch.allclose(d.normalizer.mean, data.double().mean(0))
+    assert straight.discs[0].normalizer.count > len(straight.demo_tensors[0])  # D^M keeps the mixture
+    first = Trainer(config(2), demos, tmp_path / "b")
+    first.train()
+    resumed_config, state = resolve_resume(tmp_path / "b")
+    resumed = Trainer(replace(resumed_config, run=replace(resumed_config.run, iterations=4)), demos, tmp_path / "b",
+                      resume_state=state)
+    resumed.train()  # sets the data statistics again on its first iteration: the same values
+    for x, y in zip(_params(straight), _params(resumed)):
+        assert torch.equal(x, y)
+

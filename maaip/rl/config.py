@@ -79,6 +79,9 @@ class DiscConfig:
     #: data's own, fixed). Fixed data statistics measure the opponent's place in the data's own
     #: spread (about 0.4 m), not in the agents' (about 0.8 m), so distance counts for more.
     interaction_statistics: str = "mixture"
+    #: Under "demonstrations", the iteration from which they hold (the mixture before it): the
+    #: data's statistics help once the policy moves like the data, not from scratch.
+    interaction_statistics_from: int = 0
 
 
 @dataclass
@@ -146,6 +149,8 @@ class TrainConfig:
         if self.disc.interaction_statistics not in DISC_STATISTICS:
             raise ConfigError(f"disc.interaction_statistics must be one of {', '.join(DISC_STATISTICS)}, "
                               f"got {self.disc.interaction_statistics!r}")
+        if self.disc.interaction_statistics_from < 0:
+            raise ConfigError("disc.interaction_statistics_from must be >= 0")
         if self.disc.loss not in DISC_LOSSES:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:

@@ -36,6 +36,13 @@ class RunningNormalizer(nn.Module):
         return torch.sqrt(self.var + self.eps)
 
     @torch.no_grad()
+    def reset(self) -> None:
+        """Forget everything merged so far (count 0)."""
+        self.count.zero_()
+        self.mean.zero_()
+        self.m2.zero_()
+
+    @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Merge a batch (..., size) into the running statistics (all ranks' batches when distributed)."""
         x = x.reshape(-1, self.size).to(torch.float64)

@@ -115,6 +115,7 @@ class Trainer:
         # Start the normalisers on the demonstrations, so the very first rewards and actions see sane inputs.
         for disc, data in zip(self.discs, self.demo_tensors):
             disc.normalizer.update(data)
+        self._interaction_statistics_set = False
         self.obs_normalizer.update(torch.cat([d[:, :FULL_SIZE] for d in self.demo_tensors[1:]]))
         dist_utils.broadcast_parameters([self.policy, self.value, *self.discs])
 
@@ -244,13 +245,30 @@ class Trainer:
         return r_m, r_i
 
     # ------------------------------------------------- discriminator update
+    def _interaction_statistics_fixed(self) -> bool:
+        """Whether D^I_0 and D^I_1 hold the interaction data's own input statistics this iteration
+        (``interaction_statistics = "demonstrations"``, from ``interaction_statistics_from`` on).
+
+        At the first such iteration of a process they are set to the data's statistics alone.
+        Those are a function of the data only, so setting them again after a resume changes
+        nothing, and a run switched at iteration K resumes exactly.
+        """
+        cfg = self.config.disc
+        if cfg.interaction_statistics != "demonstrations" or self.iteration < cfg.interaction_statistics_from:
+            return False
+        if not self._interaction_statistics_set:
+            for disc, demo in zip(self.discs[1:], self.demo_tensors[1:]):  # D^I_0, D^I_1
+                disc.normalizer.reset()
+                disc.normalizer.update(demo)
+            self._interaction_statistics_set = True
+        return True
+
     @torch.no_grad()
     def _update_disc_normalizers(self, agent_inputs: list[torch.Tensor], keep: torch.Tensor) -> None:
         """Merge this rollout's agent inputs and as many random demonstrations into each
         discriminator's input statistics (a balanced mixture), before scoring them; the
-        interaction discriminators keep their data statistics under ``interaction_statistics =
-        "demonstrations"``."""
-        fixed_interaction = self.config.disc.interaction_statistics == "demonstrations"
+        interaction discriminators skip this while they hold their data statistics."""
+        fixed_interaction = self._interaction_statistics_fixed()
         for k, (disc, demo) in enumerate(zip(self.discs, self.demo_tensors)):
             if k > 0 and fixed_interaction:  # discs[1:] are D^I_0, D^I_1
                 continue
