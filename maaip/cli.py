@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.table import Table
 
@@ -378,17 +379,16 @@ def _print_imitation(report, run: str) -> None:
     console.print(engagement)
 
 
-def _print_results(results: list, columns: list[tuple[str, str]], title: str) -> None:
-    table = Table(title=title)
-    table.add_column("run")
-    table.add_column("control")
+def _print_results(results: list, columns: list[tuple[str, str]], title: str, caption: str | None = None) -> None:
+    """One row per run; each cell holds fighter 0's and fighter 1's values, so 80 columns suffice."""
+    table = Table(title=title, caption=caption, box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("run", overflow="fold")
+    table.add_column("control", no_wrap=True)
     for _, header in columns:
-        table.add_column(f"{header} f0", justify="right")
-        table.add_column(f"{header} f1", justify="right")
+        table.add_column(f"{header}\nf0 / f1", justify="right", no_wrap=True)
     for r in results:
-        cells = []
-        for key, _ in columns:
-            cells += [f"{v:.2f}" if isinstance(v, float) else str(v) for v in getattr(r, key)]
+        cells = [" / ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in getattr(r, key))
+                 for key, _ in columns]
         table.add_row(Path(r.run).name or r.run, r.control, *cells)
     console.print(table)
 
@@ -409,8 +409,8 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                        f"Average normalised heading return ({episodes} episodes x {length} steps)")
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("episodes_hit", "hit"), ("falls", "falls")],
-                       f"Mean cumulative damage in N ({episodes} episodes x {length} steps; "
-                       "hit: episodes with any damage received)")
+                       f"Mean cumulative damage in N ({episodes} episodes x {length} steps)",
+                       caption="hit: episodes in which the fighter received any damage")
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
                           "(`maaip report imitation` shows their distance, and punches thrown and landed per minute)",

@@ -77,6 +77,9 @@ def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> 
     table = runner.invoke(app, args)
     assert table.exit_code == 0, table.output
     assert ("do not engage" in table.output) == (max(run["received"]) == 0.0)
+    # One cell per quantity holds both fighters' figures, as the JSON has them.
+    assert f"{run['received'][0]:.2f} / {run['received'][1]:.2f}" in table.output
+    assert f"{run['episodes_hit'][0]} / {run['episodes_hit'][1]}" in table.output and "hit:" in table.output
     assert max(run["received"]) == 0.0  # 6 steps from >= 1 m apart: nobody is reached
 
 
