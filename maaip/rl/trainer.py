@@ -245,12 +245,12 @@ class Trainer:
         return r_m, r_i
 
     # ------------------------------------------------- discriminator update
-    def _interaction_statistics_fixed(self) -> bool:
+    def _hold_interaction_statistics(self) -> bool:
         """Whether D^I_0 and D^I_1 hold the interaction data's own input statistics this iteration
-        (``interaction_statistics = "demonstrations"``, from ``interaction_statistics_from`` on).
+        (``interaction_statistics = "demonstrations"``, from ``interaction_statistics_from`` on);
+        at the first such iteration of a process, sets them to the data's statistics alone.
 
-        At the first such iteration of a process they are set to the data's statistics alone.
-        Those are a function of the data only, so setting them again after a resume changes
+        The data's statistics depend on the data only, so setting them again after a resume changes
         nothing, and a run switched at iteration K resumes exactly.
         """
         cfg = self.config.disc
@@ -268,7 +268,7 @@ class Trainer:
         """Merge this rollout's agent inputs and as many random demonstrations into each
         discriminator's input statistics (a balanced mixture), before scoring them; the
         interaction discriminators skip this while they hold their data statistics."""
-        fixed_interaction = self._interaction_statistics_fixed()
+        fixed_interaction = self._hold_interaction_statistics()
         for k, (disc, demo) in enumerate(zip(self.discs, self.demo_tensors)):
             if k > 0 and fixed_interaction:  # discs[1:] are D^I_0, D^I_1
                 continue
