@@ -113,7 +113,7 @@ def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int,
     print("wrote " + ", ".join(str(p) for p in files.paths()))
     checks = direction(results)
     for text, ok, p in checks:
-        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.2f})")
+        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
     held = sum(ok for _, ok, _ in checks)
     sure = sum(p >= 0.95 for _, _, p in checks)
     print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "
