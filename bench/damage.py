@@ -18,11 +18,12 @@ it (4 comparisons), and how many of them hold beyond the choice of starts: a pai
 over the shared episodes (:func:`maaip.eval.reports.paired_bootstrap_below`) puts P >= 0.95 on
 them. The per-episode sums are heavy-tailed (most episodes without contact, a few clinches with
 thousands of newtons), so the default is 256 episodes rather than the paper's 32: at 32, single
-episodes decided the comparisons. ``--imitation-run DIR`` skips the shared run and continues an existing
-imitation-only run (its datasets as its checkpoint names them, unless given);
-``--evaluate-only --work DIR`` trains nothing and evaluates the continuations of an earlier
-run again (e.g. with more episodes or another seed). Training runs one
-process at a time; smoke size:
+episodes decided the comparisons.
+
+``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
+datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
+nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
+another seed). Training runs one process at a time; smoke size:
 ``--iterations 2 --extra 2 --episodes 2 --length 20``.
 """
 
