@@ -36,6 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from maaip.eval.reports import RunResult, evaluate_runs, paired_bootstrap_below, write_damage_report
 from maaip.rl.config import cpu_preset
 from maaip.rl.demos import load_demonstrations
@@ -76,7 +78,7 @@ def print_table(results: list[RunResult]) -> None:
     print(header)
     for r in results:
         cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
-        hit = r.episodes_hit or [0, 0]
+        hit = r.episodes_hit
         print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hit[0]:>7}/{hit[1]:<4}"
               f"{r.falls[0]:>9}/{r.falls[1]}")
     print("(hit: episodes in which the fighter received any damage)")
@@ -88,15 +90,12 @@ def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
 
-    def column(values: list[list[float]] | None, f: int) -> list[float]:
-        return [episode[f] for episode in values or []]
-
     checks = []
     for f in range(2):
-        p = paired_bootstrap_below(column(low.received_per_episode, f), column(base.received_per_episode, f))
+        p = paired_bootstrap_below(np.asarray(low.received_per_episode)[:, f], np.asarray(base.received_per_episode)[:, f])
         checks.append((f"fighter {f}: damage-min received {low.received[f]:.1f} < imitation {base.received[f]:.1f}",
                        low.received[f] < base.received[f], p))
-        p = paired_bootstrap_below(column(base.dealt_per_episode, f), column(high.dealt_per_episode, f))
+        p = paired_bootstrap_below(np.asarray(base.dealt_per_episode)[:, f], np.asarray(high.dealt_per_episode)[:, f])
         checks.append((f"fighter {f}: damage-max dealt {high.dealt[f]:.1f} > imitation {base.dealt[f]:.1f}",
                        high.dealt[f] > base.dealt[f], p))
     return checks

@@ -207,4 +207,3 @@ def test_interaction_statistics_switch_to_the_data_at_an_iteration_and_resume_ex
     resumed.train()  # sets the data statistics again on its first iteration: the same values
     for x, y in zip(_params(straight), _params(resumed)):
         assert torch.equal(x, y)
-

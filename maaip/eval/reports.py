@@ -50,10 +50,10 @@ class RunResult:
     dealt_std: list[float]
     falls: list[int]
     #: episodes in which each fighter received any damage
-    episodes_hit: list[int] | None = None
+    episodes_hit: list[int]
     #: per episode and fighter, (episodes, 2): the sums behind the means
-    received_per_episode: list[list[float]] | None = None
-    dealt_per_episode: list[list[float]] | None = None
+    received_per_episode: list[list[float]]
+    dealt_per_episode: list[list[float]]
     heading_return: list[float] | None = None
     heading_return_std: list[float] | None = None
     iteration: int = 0
@@ -157,7 +157,7 @@ def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, 
 def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
              "dealt": r.dealt, "dealt_std": r.dealt_std, "falls": [float(x) for x in r.falls],
-             "episodes_hit": [float(x) for x in r.episodes_hit or [0, 0]]} for r in results]
+             "episodes_hit": [float(x) for x in r.episodes_hit]} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
                        f"{results[0].length} steps", chart="received", error="received_std", label="control",
                        ylabel="damage received (N)")
