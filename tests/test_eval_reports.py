@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -77,9 +78,12 @@ def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> 
     table = runner.invoke(app, args)
     assert table.exit_code == 0, table.output
     assert ("do not engage" in table.output) == (max(run["received"]) == 0.0)
-    # One cell per quantity holds both fighters' figures, as the JSON has them.
-    assert f"{run['received'][0]:.2f} / {run['received'][1]:.2f}" in table.output
-    assert f"{run['episodes_hit'][0]} / {run['episodes_hit'][1]}" in table.output and "hit:" in table.output
+    # One cell per quantity holds both fighters' figures, as the JSON has them, in column order.
+    cells = [f"{run[k][0]:.2f} / {run[k][1]:.2f}" for k in ("received", "dealt")]
+    cells += [f"{run[k][0]} / {run[k][1]}" for k in ("episodes_hit", "falls")]
+    row = r"\s+".join(re.escape(c) for c in ["none", *cells])
+    assert re.search(row, table.output), table.output
+    assert "hit: episodes in which the fighter received any damage" in table.output
     assert max(run["received"]) == 0.0  # 6 steps from >= 1 m apart: nobody is reached
 
 
