@@ -89,13 +89,14 @@ def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
     each with its paired-bootstrap probability over the shared episodes."""
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
-
+    low_received, base_received = np.asarray(low.received_per_episode), np.asarray(base.received_per_episode)
+    base_dealt, high_dealt = np.asarray(base.dealt_per_episode), np.asarray(high.dealt_per_episode)
     checks = []
     for f in range(2):
-        p = paired_bootstrap_below(np.asarray(low.received_per_episode)[:, f], np.asarray(base.received_per_episode)[:, f])
+        p = paired_bootstrap_below(low_received[:, f], base_received[:, f])
         checks.append((f"fighter {f}: damage-min received {low.received[f]:.1f} < imitation {base.received[f]:.1f}",
                        low.received[f] < base.received[f], p))
-        p = paired_bootstrap_below(np.asarray(base.dealt_per_episode)[:, f], np.asarray(high.dealt_per_episode)[:, f])
+        p = paired_bootstrap_below(base_dealt[:, f], high_dealt[:, f])
         checks.append((f"fighter {f}: damage-max dealt {high.dealt[f]:.1f} > imitation {base.dealt[f]:.1f}",
                        high.dealt[f] > base.dealt[f], p))
     return checks
