@@ -154,6 +154,10 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"disc": {"interaction_statistics": "agents"}})
     with pytest.raises(ConfigError, match="disc.interaction_statistics_from"):
         from_dict({"disc": {"interaction_statistics_from": -1}})
+    with pytest.raises(ConfigError, match="only applies with"):  # it would do nothing under the mixture
+        from_dict({"disc": {"interaction_statistics_from": 100}})
+    assert from_dict({"disc": {"interaction_statistics": "demonstrations",
+                               "interaction_statistics_from": 100}}).disc.interaction_statistics_from == 100
     with pytest.raises(ConfigError, match="must be int"):
         from_dict({"run": {"n_envs": "many"}})
     (tmp_path / "bad.toml").write_text("[run\n")

@@ -64,7 +64,7 @@ class RunResult:
     @property
     def made_contact(self) -> bool:
         """Whether any fighter received any damage in any episode."""
-        return any(x > 0.0 for x in self.received)
+        return any(self.episodes_hit)
 
 
 def _load(run: str | Path) -> TrainedPolicy:

@@ -151,6 +151,9 @@ class TrainConfig:
                               f"got {self.disc.interaction_statistics!r}")
         if self.disc.interaction_statistics_from < 0:
             raise ConfigError("disc.interaction_statistics_from must be >= 0")
+        if self.disc.interaction_statistics_from > 0 and self.disc.interaction_statistics != "demonstrations":
+            raise ConfigError("disc.interaction_statistics_from only applies with "
+                              "disc.interaction_statistics = \"demonstrations\"; set both or neither")
         if self.disc.loss not in DISC_LOSSES:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
