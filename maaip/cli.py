@@ -408,9 +408,11 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
         _print_results(results, [("heading_return", "return"), ("falls", "falls")],
                        f"Average normalised heading return ({episodes} episodes x {length} steps)")
     else:
-        _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("episodes_hit", "hit"), ("falls", "falls")],
+        _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
+                                 ("episodes_hit", "hit"), ("falls", "falls")],
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps)",
-                       caption="hit: episodes in which the fighter received any damage")
+                       caption="hands: share of the damage dealt by the hands (punches)\n"
+                               "hit: episodes in which the fighter received any damage")
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
                           "(`maaip report imitation` shows their distance, and punches thrown and landed per minute)",

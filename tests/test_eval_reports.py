@@ -45,6 +45,7 @@ def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path
     # Whatever fighter 0 received, fighter 1 dealt (same episodes, same contacts).
     assert run["received"][0] == pytest.approx(run["dealt"][1]) and run["received"][1] == pytest.approx(run["dealt"][0])
     assert min(run["received"]) >= 0
+    assert all(0.0 <= h <= d + 1e-9 for h, d in zip(run["dealt_by_hands"], run["dealt"]))
     # The per-episode sums behind the means, and the episodes with any hit.
     per_episode = np.array(run["received_per_episode"])
     assert per_episode.shape == (3, 2)
@@ -79,7 +80,8 @@ def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> 
     assert table.exit_code == 0, table.output
     assert ("do not engage" in table.output) == (max(run["received"]) == 0.0)
     # One cell per quantity holds both fighters' figures, as the JSON has them, in column order.
-    cells = [f"{run[k][0]:.2f} / {run[k][1]:.2f}" for k in ("received", "dealt")]
+    share = [h / d if d > 0 else 0.0 for h, d in zip(run["dealt_by_hands"], run["dealt"])]
+    cells = [f"{x[0]:.2f} / {x[1]:.2f}" for x in (run["received"], run["dealt"], share)]
     cells += [f"{run[k][0]} / {run[k][1]}" for k in ("episodes_hit", "falls")]
     row = r"\s+".join(re.escape(c) for c in ["none", *cells])
     assert re.search(row, table.output), table.output

@@ -140,9 +140,25 @@ def test_a_jab_to_the_head_is_damage_received_by_the_opponent_and_dealt_by_the_p
         np.testing.assert_allclose(result.damage.dealt[:, 1], result.damage.received[:, 0])
         head_received += result.damage.by_body[0, 1, 0]
         assert result.damage.received[0, 0] == 0.0  # the puncher is not hit
+        np.testing.assert_allclose(result.damage.dealt_by_hands, result.damage.dealt)  # all of it by the glove
     assert head_received > 10.0
     assert result.episode_received[0, 1] == pytest.approx(result.episode_dealt[0, 0])
     assert result.episode_received[0, 1] > 10.0
+
+
+def test_a_body_check_is_dealt_damage_but_not_by_the_hands():
+    env = FightEnv(1, config=EnvConfig(random_start=False))
+    qpos, qvel = env.fighter_states()
+    for f, (x, yaw) in enumerate([(0.0, 0.0), (0.4, np.pi)]):  # face to face, arms down
+        qpos[0, f, :3], qpos[0, f, 3:7], qpos[0, f, 7:] = [x, 0.0, 0.98], yaw_quat(yaw), 0.0
+    qvel[:] = 0.0
+    qvel[0, 1, 0] = -1.0  # fighter 1 walks into fighter 0 at 1 m/s: chest meets chest
+    env.reset_to_states(np.arange(1), qpos, qvel)
+    dealt = by_hands = np.zeros(2)
+    for _ in range(6):
+        result = env.step(np.zeros((1, 2, 28)))
+        dealt, by_hands = dealt + result.damage.dealt[0], by_hands + result.damage.dealt_by_hands[0]
+    assert (dealt > 100.0).all() and (by_hands == 0.0).all()
 
 
 def test_a_fighter_lying_on_the_floor_ends_the_episode():

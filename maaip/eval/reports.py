@@ -48,6 +48,8 @@ class RunResult:
     received_std: list[float]
     dealt: list[float]
     dealt_std: list[float]
+    #: the part of ``dealt`` that each fighter's hands applied (punches, not body contact)
+    dealt_by_hands: list[float]
     falls: list[int]
     #: episodes in which each fighter received any damage
     episodes_hit: list[int]
@@ -60,6 +62,11 @@ class RunResult:
 
     def to_dict(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if v is not None}
+
+    @property
+    def hands_share(self) -> list[float]:
+        """Per fighter, the share of the damage dealt that its hands dealt (0 where it dealt none)."""
+        return [h / d if d > 0 else 0.0 for h, d in zip(self.dealt_by_hands, self.dealt)]
 
     @property
     def made_contact(self) -> bool:
@@ -85,7 +92,7 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
         resample = policy.config.reward.heading_resample_steps
         targets = HeadingTargets(n, f, resample, np.random.default_rng(seed + 1))
     live = np.ones(n, dtype=bool)
-    sums = {k: np.zeros((n, f)) for k in ("received", "dealt", "heading")}
+    sums = {k: np.zeros((n, f)) for k in ("received", "dealt", "dealt_by_hands", "heading")}
     steps = np.zeros(n)
     fell = np.zeros((n, f), dtype=bool)
     for _ in range(length):
@@ -98,6 +105,7 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
         weight = live[:, None]
         sums["received"] += weight * result.damage.received
         sums["dealt"] += weight * result.damage.dealt
+        sums["dealt_by_hands"] += weight * result.damage.dealt_by_hands
         if targets is not None:
             r = heading_reward(targets.directions, result.root_linvel, policy.config.reward.heading_speed,
                                policy.config.reward.heading_error_scale)
@@ -127,6 +135,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             run=str(run), control=policy.config.reward.control, episodes=episodes, length=length,
             received=received.mean(0).tolist(), received_std=received.std(0).tolist(),
             dealt=dealt.mean(0).tolist(), dealt_std=dealt.std(0).tolist(),
+            dealt_by_hands=sums["dealt_by_hands"].mean(0).tolist(),
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
@@ -156,7 +165,8 @@ def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, 
 
 def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
-             "dealt": r.dealt, "dealt_std": r.dealt_std, "falls": [float(x) for x in r.falls],
+             "dealt": r.dealt, "dealt_std": r.dealt_std, "dealt_by_hands": r.dealt_by_hands,
+             "falls": [float(x) for x in r.falls],
              "episodes_hit": [float(x) for x in r.episodes_hit]} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
                        f"{results[0].length} steps", chart="received", error="received_std", label="control",

@@ -27,6 +27,8 @@ N_BODIES = len(BODY_NAMES)
 FOOT_BODIES: tuple[str, ...] = ("right_foot", "left_foot")
 #: Bodies whose contact with the opponent counts as damage (the paper: head, torso, pelvis).
 DAMAGE_BODIES: tuple[str, ...] = ("head", "torso", "pelvis")
+#: Bodies that strike (punches): damage dealt with them is also counted on its own.
+STRIKING_BODIES: tuple[str, ...] = ("right_hand", "left_hand")
 #: Opponent bodies whose positions and velocities a fighter observes.
 KEY_BODIES: tuple[str, ...] = ("head", "torso", "right_hand", "left_hand", "right_foot", "left_foot")
 

@@ -22,6 +22,7 @@ from maaip.sim.humanoid import (
     N_BODIES,
     QPOS_SIZE,
     QVEL_SIZE,
+    STRIKING_BODIES,
     humanoid_path,
 )
 
@@ -50,6 +51,8 @@ class SensorLayout:
         body_angvel: (F, 15, 3) world angular velocities.
         contact_normal: (F, F, 3, SLOTS) normal force of the contacts between fighter i's
             damage body k and any body of fighter j (zero where i == j or no contact).
+        strike_normal: (F, F, 3, H, SLOTS) the same, from fighter j's striking body h only
+            (STRIKING_BODIES: its hands); -1 where i == j.
         floor_found: (F, 13) number of contacts between each non-foot body and the floor.
     """
 
@@ -59,6 +62,7 @@ class SensorLayout:
     body_angvel: np.ndarray
     contact_normal: np.ndarray
     floor_found: np.ndarray
+    strike_normal: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -174,6 +178,13 @@ def build_scene(n_fighters: int = 2, spacing: float = 1.5) -> Scene:
                     reftype=mujoco.mjtObj.mjOBJ_XBODY, refname=p_opp + "pelvis",
                     intprm=[3, 2, DAMAGE_SLOTS],  # data = found|force, reduce = maxforce
                 )
+                for hand in STRIKING_BODIES:
+                    spec.add_sensor(
+                        name=f"strike:{p_self}{body}<-{p_opp}{hand}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                        objtype=mujoco.mjtObj.mjOBJ_BODY, objname=p_self + body,
+                        reftype=mujoco.mjtObj.mjOBJ_BODY, refname=p_opp + hand,
+                        intprm=[3, 2, DAMAGE_SLOTS],
+                    )
     for prefix in prefixes:
         for body in NON_FOOT_BODIES:
             spec.add_sensor(
@@ -223,6 +234,7 @@ def _sensor_layout(model: mujoco.MjModel, prefixes: list[str]) -> SensorLayout:
     # Sensors of i == j do not exist: point them at a column that is always zero is not
     # possible, so mark them -1 and let readers mask them.
     normal = -np.ones((n, n, len(DAMAGE_BODIES), DAMAGE_SLOTS), dtype=np.int64)
+    strike = -np.ones((n, n, len(DAMAGE_BODIES), len(STRIKING_BODIES), DAMAGE_SLOTS), dtype=np.int64)
     for i, p_self in enumerate(prefixes):
         for j, p_opp in enumerate(prefixes):
             if i == j:
@@ -230,8 +242,11 @@ def _sensor_layout(model: mujoco.MjModel, prefixes: list[str]) -> SensorLayout:
             for k, body in enumerate(DAMAGE_BODIES):
                 cols = _sensor_slice(model, f"damage:{p_self}{body}<-{p_opp}").reshape(DAMAGE_SLOTS, 4)
                 normal[i, j, k] = cols[:, 1]  # slot = (found, fn, ft1, ft2)
+                for h, hand in enumerate(STRIKING_BODIES):
+                    cols = _sensor_slice(model, f"strike:{p_self}{body}<-{p_opp}{hand}").reshape(DAMAGE_SLOTS, 4)
+                    strike[i, j, k, h] = cols[:, 1]
     floor = np.array([[_sensor_slice(model, f"floor:{p}{b}")[0] for b in NON_FOOT_BODIES] for p in prefixes])
-    return SensorLayout(pos, quat, linvel, angvel, normal, floor)
+    return SensorLayout(pos, quat, linvel, angvel, normal, floor, strike)
 
 
 assert N_BODIES == 15 and N_ACTUATED == 28
