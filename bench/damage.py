@@ -20,6 +20,11 @@ them. The per-episode sums are heavy-tailed (most episodes without contact, a fe
 thousands of newtons), so the default is 256 episodes rather than the paper's 32: at 32, single
 episodes decided the comparisons.
 
+The damage-max continuation takes the paper's reward unless ``--approach-weight A`` gives a
+share A of it to closing in on the opponent (``maaip.rl.rewards``; not in the paper: at this
+scale the paper's reward alone did not make the fighters step in). The table's ``hands``
+column is the share of the damage dealt that the hands dealt (punches, not body contact).
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -74,14 +79,15 @@ def print_table(results: list[RunResult]) -> None:
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
           "(mean ± std; an episode ends at the first fall)")
     header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
-        + f"{'hit f0/f1':>12}{'falls f0/f1':>14}"
+        + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}"
     print(header)
     for r in results:
         cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
-        hit = r.episodes_hit
-        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hit[0]:>7}/{hit[1]:<4}"
-              f"{r.falls[0]:>9}/{r.falls[1]}")
-    print("(hit: episodes in which the fighter received any damage)")
+        hit, hands = r.episodes_hit, r.hands_share
+        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hands[0]:>8.2f}/{hands[1]:<4.2f}"
+              f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]}")
+    print("(hands: share of the damage dealt that the hands dealt; hit: episodes in which the fighter "
+          "received any damage)")
 
 
 def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
@@ -138,6 +144,8 @@ def main() -> None:
     parser.add_argument("--control-ramp", type=int, default=None,
                         help="iterations over which the control reward ramps in (default: min(preset's, M/2))")
     parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
+    parser.add_argument("--approach-weight", type=float, default=0.0,
+                        help="share of the damage-max reward that pays for closing in (0: the paper's reward)")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -202,12 +210,16 @@ def main() -> None:
             imitation = work / "imitation"
             Trainer(config, demos, imitation, progress=progress_printer("imitation", args.print_every)).train()
             timings["imitation"] = time.perf_counter() - t
+        damage_max_options = {"approach_weight": args.approach_weight}
+        print("damage-max: " + (f"with approach weight {args.approach_weight}" if args.approach_weight
+                                else "the paper's reward"))
         runs = []
         for control in CONTROLS:
             t = time.perf_counter()
             run = work / f"cont-{control}"
-            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp, demos=demos,
-                                         progress=progress_printer(control, args.print_every))
+            options = damage_max_options if control == "damage-max" else None
+            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp, reward_options=options,
+                                         demos=demos, progress=progress_printer(control, args.print_every))
             trainer.train()
             timings[control] = time.perf_counter() - t
             runs.append(run)

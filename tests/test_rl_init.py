@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from maaip.rl.config import cpu_preset
+from maaip.rl.config import ConfigError, cpu_preset
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation, continuation_config
 from maaip.rl.logging import read_metrics
@@ -38,6 +38,10 @@ def test_continuation_config_changes_only_reward_and_schedule() -> None:
     assert continuation_config(base, 5, "none", 0).schedule.control_ramp == base.schedule.control_ramp
     with pytest.raises(TrainError, match="heading"):
         continuation_config(base, 5, "heading", 1)
+    options = continuation_config(base, 5, "damage-max", 1, reward_options={"approach_weight": 0.5})
+    assert options.reward == replace(base.reward, control="damage-max", approach_weight=0.5)
+    with pytest.raises(ConfigError, match="damage-max reward only"):  # validated like any config
+        continuation_config(base, 5, "damage-min", 1, reward_options={"approach_weight": 0.5})
 
 
 def test_continuation_starts_from_the_checkpoint_and_switches_the_control_on(source, tmp_path: Path) -> None:

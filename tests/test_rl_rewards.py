@@ -14,8 +14,9 @@ from maaip.rl.mappo import bootstrap_values, bound_loss, gae
 from maaip.rl.networks import GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.rewards import (HeadingTargets, damage_max_reward, damage_min_reward, heading_in_local_frame,
-                              heading_reward, root_yaw)
+from maaip.rl.config import RewardConfig
+from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, approach_reward, damage_max_control,
+                              damage_max_reward, damage_min_reward, heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule, ramp_factor
 
 
@@ -23,6 +24,27 @@ def test_damage_rewards() -> None:
     f = np.array([0.0, 100.0, -200.0])
     assert damage_min_reward(f, 0.01).tolist() == pytest.approx([1.0, math.exp(-1), math.exp(-2)])
     assert damage_max_reward(f, 0.01).tolist() == pytest.approx([0.0, 1 - math.exp(-1), 1 - math.exp(-2)])
+
+
+def test_approach_reward_pays_for_closing_in_and_saturates_within_reach() -> None:
+    opponent = np.array([[2.0, 0.0], [0.0, 3.0], [0.0, 3.0], [0.6, 0.6], [2.0, 0.0]])
+    velocity = np.array([[0.5, 0.0], [0.0, 0.2], [0.0, -0.5], [-1.0, 0.0], [2.0, 2.0]])
+    r = approach_reward(opponent, velocity, speed=0.5, error_scale=4.0, reach=1.0)
+    # at speed; 0.3 m/s short; backing off at 0.5 m/s (1 m/s short); within reach, whatever it does;
+    # faster than v* (and sideways) along the direction to the opponent.
+    assert r.tolist() == pytest.approx([1.0, math.exp(-4 * 0.09), math.exp(-4), 1.0, 1.0])
+
+
+def test_damage_max_control_with_and_without_the_approach_term() -> None:
+    dealt = np.array([[200.0, 0.0]])
+    next_obs = np.zeros((1, 2, 274))
+    next_obs[..., OPPONENT_XY] = [[3.0, 0.0], [-3.0, 0.0]]  # 3 m apart, fighter 1 turned away
+    next_obs[..., ROOT_VELOCITY_XY] = [[0.5, 0.0], [0.5, 0.0]]  # both walk forward: 0 closes in, 1 walks off
+    paper = RewardConfig(control="damage-max", damage_scale=0.01)
+    assert damage_max_control(paper, dealt, next_obs)[0].tolist() == pytest.approx([1 - math.exp(-2), 0.0])
+    mixed = replace(paper, approach_weight=0.5)
+    expected = [0.5 * (1 - math.exp(-2)) + 0.5, 0.5 * math.exp(-4.0)]
+    assert damage_max_control(mixed, dealt, next_obs)[0].tolist() == pytest.approx(expected)
 
 
 def test_heading_reward_and_frames() -> None:
@@ -154,6 +176,10 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"disc": {"interaction_statistics": "agents"}})
     with pytest.raises(ConfigError, match="disc.interaction_statistics_from"):
         from_dict({"disc": {"interaction_statistics_from": -1}})
+    with pytest.raises(ConfigError, match="damage-max reward only"):
+        from_dict({"reward": {"control": "damage-min", "approach_weight": 0.5}})
+    with pytest.raises(ConfigError, match="approach_weight must be in"):
+        from_dict({"reward": {"control": "damage-max", "approach_weight": 1.5}})
     with pytest.raises(ConfigError, match="only applies with"):  # it would do nothing under the mixture
         from_dict({"disc": {"interaction_statistics_from": 100}})
     assert from_dict({"disc": {"interaction_statistics": "demonstrations",

@@ -168,6 +168,20 @@ def test_heading_task_with_lsgan_and_bf16(datasets, tmp_path: Path) -> None:
     assert policy.act(obs, heading=np.tile([1.0, 0.0], (3, 2, 1))).shape == (3, 2, 28)
 
 
+def test_the_approach_term_reaches_the_control_reward(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    c = tiny_config(iterations=2)
+    c = replace(c, schedule=replace(c.schedule, control_start=0, control_ramp=0))
+    # approach weight 1 with a zero error scale: r^C is the approach term alone, 1 on every step.
+    approach_only = replace(c, reward=replace(c.reward, control="damage-max",
+                                              approach_weight=1.0, approach_error_scale=0.0))
+    metrics: list[dict] = []
+    Trainer(approach_only, demos, tmp_path / "run", progress=metrics.append).train()
+    for m in metrics:
+        assert m["reward_control"] == pytest.approx(1.0)
+        assert 0.0 <= m["damage_dealt_by_hands"] <= m["damage_dealt"]
+
+
 @pytest.mark.parametrize("statistics", ["mixture", "demonstrations"])
 def test_interaction_statistics_from_demonstrations_stay_fixed(datasets, tmp_path: Path, statistics: str) -> None:
     demos = load_demonstrations(datasets[0], [datasets[1]])

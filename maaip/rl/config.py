@@ -95,6 +95,13 @@ class RewardConfig:
     w_control: float = 0.5
     #: damage rewards: exp(-w |f|) and 1 - exp(-w |f|), f in newtons.
     damage_scale: float = 0.005
+    #: damage-max only, not in the paper: share a of an approach term, r^C = (1 - a) r_damage
+    #: + a r_approach, r_approach = exp(-approach_error_scale max(0, v* - d_opp . v_xy)^2)
+    #: beyond approach_reach (m, root to root), 1 within it (rewards.py). 0 = off.
+    approach_weight: float = 0.0
+    approach_speed: float = 0.5
+    approach_error_scale: float = 4.0
+    approach_reach: float = 1.0
     #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
     heading_speed: float = 1.0
     heading_error_scale: float = 0.25
@@ -162,6 +169,11 @@ class TrainConfig:
             raise ConfigError("ppo.minibatches and ppo.epochs must be >= 1")
         if not 0.0 <= self.run.rsi_probability <= 1.0:
             raise ConfigError("run.rsi_probability must be in [0, 1]")
+        if not 0.0 <= self.reward.approach_weight <= 1.0:
+            raise ConfigError("reward.approach_weight must be in [0, 1]")
+        if self.reward.approach_weight > 0 and self.reward.control != "damage-max":
+            raise ConfigError(f"reward.approach_weight is part of the damage-max reward only (control is "
+                              f"{self.reward.control!r}); set it to 0")
         return self
 
     def weights(self) -> tuple[float, float, float]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint
 from maaip.rl.config import TrainConfig, load_toml, preset
@@ -102,10 +102,11 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
 
 
 def continuation_config(config: TrainConfig, iteration: int, control: str, extra_iterations: int,
-                        control_ramp: int | None = None) -> TrainConfig:
+                        control_ramp: int | None = None, reward_options: dict[str, Any] | None = None) -> TrainConfig:
     """``config`` with ``reward.control`` replaced, the control reward switched on at ``iteration``
     (the checkpoint's) with a linear ramp of ``control_ramp`` iterations (default: the config's
-    ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``.
+    ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``;
+    ``reward_options`` set further ``[reward]`` fields (e.g. ``approach_weight``).
 
     Only the reward and the schedule change, so the checkpoint's networks, normalisers,
     discriminators and optimisers fit the new run unchanged; the heading task is refused
@@ -121,13 +122,14 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     return replace(
         config,
         run=replace(config.run, iterations=iteration + extra_iterations),
-        reward=replace(config.reward, control=control),
+        reward=replace(config.reward, control=control, **(reward_options or {})),
         schedule=replace(config.schedule, control_start=iteration, control_ramp=ramp),
     ).validate()
 
 
 def build_continuation(source: Path | str, out: Path | str, control: str, extra_iterations: int, *,
-                       control_ramp: int | None = None, demos: Demonstrations | None = None,
+                       control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
+                       demos: Demonstrations | None = None,
                        progress: Callable[[dict], None] | None = None) -> Trainer:
     """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
 
@@ -145,7 +147,8 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
         raise TrainError(f"{out}: a continuation needs its own folder (to go on in {source}, use --resume)")
     if (checkpoint_dir(out) / "last.pt").exists():
         raise TrainError(f"{out}: already holds a run; pick another folder")
-    config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp)
+    config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp,
+                                 reward_options)
     if demos is None:
         sources = state.get("sources") or {}
         if not sources.get("single") or not sources.get("interaction"):

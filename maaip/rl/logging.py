@@ -16,7 +16,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "reward_total", "reward_motion", "reward_interaction", "reward_control",
     "w_motion", "w_interaction", "w_control",
     "return_mean", "episode_length", "episodes", "fall_rate", "blowups",
-    "damage_received", "damage_dealt", "fighter_distance",
+    "damage_received", "damage_dealt", "damage_dealt_by_hands", "fighter_distance",
     *(f"dm_{t}" for t in DISC_TERMS), *(f"di0_{t}" for t in DISC_TERMS), *(f"di1_{t}" for t in DISC_TERMS),
     "policy_loss", "value_loss", "bound_loss", "kl", "clip_frac", "grad_norm_policy", "grad_norm_value",
     "policy_lr", "ppo_updates", "nan_skips", "rank_param_spread",

@@ -3,6 +3,10 @@
 damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the opponent
     applies to the fighter's head, torso and pelvis in this step.
 damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
+    Optional, not in the paper (``RewardConfig.approach_weight`` a > 0): an approach term,
+        r = (1 - a) r_damage + a r_approach,  r_approach = exp(-k max(0, v* - d . v_xy)^2),
+    d the unit direction to the opponent's root and v_xy the fighter's root velocity, or 1
+    within ``approach_reach`` of it: the damage reward alone does not teach a policy to step in.
 heading: the paper's formula exp(-w (d* . v)) is garbled (it would reward moving *against*
     d*); we use the AMP heading reward form instead, with target speed v*:
         r = exp(-k * max(0, v* - d* . v_xy)^2),
@@ -16,6 +20,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from maaip.rl.config import RewardConfig
+
+#: Where the approach term reads a full observation (maaip.sim.observations.FULL_SPEC; the
+#: trainer checks it): the opponent's root x, y and the fighter's own root velocity x, y, both
+#: in the fighter's heading frame.
+OPPONENT_XY = slice(223, 225)
+ROOT_VELOCITY_XY = slice(133, 135)
 
 def damage_min_reward(received: np.ndarray, scale: float) -> np.ndarray:
     return np.exp(-scale * np.abs(received))
@@ -23,6 +34,31 @@ def damage_min_reward(received: np.ndarray, scale: float) -> np.ndarray:
 
 def damage_max_reward(dealt: np.ndarray, scale: float) -> np.ndarray:
     return 1.0 - np.exp(-scale * np.abs(dealt))
+
+
+def approach_reward(opponent_xy: np.ndarray, root_vel_xy: np.ndarray, speed: float, error_scale: float,
+                    reach: float) -> np.ndarray:
+    """Reward for closing in: opponent_xy (..., 2) the opponent's root and root_vel_xy (..., 2)
+    the fighter's root velocity, both in the fighter's heading frame -> (...).
+
+    exp(-k max(0, v* - d . v)^2), d the unit direction to the opponent; 1 within ``reach`` m.
+    """
+    distance = np.linalg.norm(opponent_xy, axis=-1)
+    towards = opponent_xy / np.maximum(distance, 1e-6)[..., None]
+    err = np.maximum(speed - (towards * root_vel_xy).sum(-1), 0.0)
+    return np.where(distance <= reach, 1.0, np.exp(-error_scale * err * err))
+
+
+def damage_max_control(reward: RewardConfig, dealt: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+    """The damage-max r^C of one step with ``reward``'s approach term: dealt (n, F) N, next_obs
+    (n, F, 274) the observations of the state reached -> (n, F)."""
+    r = damage_max_reward(dealt, reward.damage_scale)
+    a = reward.approach_weight
+    if a > 0:
+        approach = approach_reward(next_obs[..., OPPONENT_XY], next_obs[..., ROOT_VELOCITY_XY], reward.approach_speed,
+                                   reward.approach_error_scale, reward.approach_reach)
+        r = (1 - a) * r + a * approach
+    return r
 
 
 def heading_reward(target_dir: np.ndarray, root_linvel: np.ndarray, speed: float, error_scale: float) -> np.ndarray:

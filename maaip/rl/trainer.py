@@ -40,14 +40,12 @@ from maaip.rl.mappo import MAPPO, PPOBatch, bootstrap_values, gae
 from maaip.rl.networks import CentralValue, GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.rewards import (HeadingTargets, damage_max_reward, damage_min_reward, heading_in_local_frame,
-                              heading_reward, root_yaw)
+from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control, damage_min_reward,
+                              heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule
 
 N_FIGHTERS = 2
 ACTION_SIZE = 28
-#: Opponent root position (x, y) in the observer's heading frame: right after the 223 self features.
-OPP_ROOT_XY = slice(SELF_SIZE, SELF_SIZE + 2)
 DISC_NAMES = ("dm", "di0", "di1")
 
 
@@ -76,9 +74,11 @@ class Trainer:
                  resume_state: dict | None = None, progress: Callable[[dict], None] | None = None) -> None:
         from maaip.sim.actions import action_bounds
         from maaip.sim.env import EnvConfig, FightEnv
-        from maaip.sim.observations import FULL_SIZE as SIM_FULL, SELF_SIZE as SIM_SELF
+        from maaip.sim.observations import FULL_SIZE as SIM_FULL, FULL_SPEC, SELF_SIZE as SIM_SELF
 
         assert (SIM_FULL, SIM_SELF) == (FULL_SIZE, SELF_SIZE)
+        assert (FULL_SPEC.slices["opp_root_pos"].start, FULL_SPEC.slices["body_linvel"].start) == \
+            (OPPONENT_XY.start, ROOT_VELOCITY_XY.start)
         self.config = config.validate()
         cfg = self.config
         self.demos = demos
@@ -168,6 +168,7 @@ class Trainer:
             "u": torch.zeros((T, n, N_FIGHTERS, ACTION_SIZE)),
             "heading": torch.zeros((T, n, N_FIGHTERS, 2)),
             "received": np.zeros((T, n, N_FIGHTERS)), "dealt": np.zeros((T, n, N_FIGHTERS)),
+            "dealt_by_hands": np.zeros((T, n, N_FIGHTERS)),
             "control": np.zeros((T, n, N_FIGHTERS)),
             "terminated": np.zeros((T, n), dtype=bool), "truncated": np.zeros((T, n), dtype=bool),
             "blowup": np.zeros((T, n), dtype=bool), "fallen": np.zeros((T, n, N_FIGHTERS), dtype=bool),
@@ -197,6 +198,7 @@ class Trainer:
                 buf["heading"][t] = heading
             buf["received"][t] = result.damage.received
             buf["dealt"][t] = result.damage.dealt
+            buf["dealt_by_hands"][t] = result.damage.dealt_by_hands
             buf["terminated"][t] = result.terminated
             buf["truncated"][t] = result.truncated
             buf["blowup"][t] = result.blowup
@@ -204,12 +206,12 @@ class Trainer:
             if cfg.reward.control == "damage-min":
                 buf["control"][t] = damage_min_reward(result.damage.received, cfg.reward.damage_scale)
             elif cfg.reward.control == "damage-max":
-                buf["control"][t] = damage_max_reward(result.damage.dealt, cfg.reward.damage_scale)
+                buf["control"][t] = damage_max_control(cfg.reward, result.damage.dealt, result.terminal_obs)
             elif cfg.reward.control == "heading":
                 buf["control"][t] = heading_reward(self.targets.directions, result.root_linvel,
                                                    cfg.reward.heading_speed, cfg.reward.heading_error_scale)
                 self.targets.step(result.done)
-            distance += float(np.linalg.norm(result.terminal_obs[..., OPP_ROOT_XY], axis=-1).mean())
+            distance += float(np.linalg.norm(result.terminal_obs[..., OPPONENT_XY], axis=-1).mean())
             done = result.done
             for i in np.flatnonzero(done & ~result.blowup):
                 ended["length"].append(result.episode_length[i])
@@ -363,6 +365,7 @@ class Trainer:
             "return_mean": mean(ended["return"]), "episode_length": mean(ended["length"]),
             "episodes": float(n_ended), "fall_rate": mean(ended["fell"]), "blowups": float(buf["blowup"].sum()),
             "damage_received": float(buf["received"].mean()), "damage_dealt": float(buf["dealt"].mean()),
+            "damage_dealt_by_hands": float(buf["dealt_by_hands"].mean()),
             "fighter_distance": buf["distance"],
             "dm_reward": float(r_m[keep.numpy()].mean()), "di0_reward": float(r_i[..., 0][keep.numpy()].mean()),
             "di1_reward": float(r_i[..., 1][keep.numpy()].mean()),
