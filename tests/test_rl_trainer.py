@@ -15,7 +15,7 @@ from maaip.cli import app
 from maaip.rl.config import cpu_preset, dumps_toml, load_toml
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.inference import load_policy
-from maaip.rl.logging import CSV_COLUMNS, read_metrics
+from maaip.rl.logging import CSV_COLUMNS, RunLogger, read_metrics
 from maaip.rl.trainer import Trainer, resolve_resume
 from test_rl_data import make_datasets
 
@@ -221,3 +221,15 @@ def test_interaction_statistics_switch_to_the_data_at_an_iteration_and_resume_ex
     resumed.train()  # sets the data statistics again on its first iteration: the same values
     for x, y in zip(_params(straight), _params(resumed)):
         assert torch.equal(x, y)
+
+
+def test_a_resumed_runs_csv_is_rewritten_under_todays_columns(tmp_path: Path) -> None:
+    """A run logged by code with fewer columns gets them by name, so appended rows line up."""
+    old_columns = [c for c in CSV_COLUMNS if c != "damage_dealt_by_hands"]
+    (tmp_path / "metrics.csv").write_text(",".join(old_columns) + "\n" + ",".join(map(str, range(len(old_columns)))) + "\n")
+    logger = RunLogger(tmp_path)
+    logger.log({"iteration": 7, "damage_dealt": 2.5, "damage_dealt_by_hands": 0.5, "fighter_distance": 1.25})
+    logger.close()
+    old, new = read_metrics(tmp_path)
+    assert all(old[c] == i for i, c in enumerate(old_columns)) and np.isnan(old["damage_dealt_by_hands"])
+    assert (new["iteration"], new["damage_dealt"], new["damage_dealt_by_hands"], new["fighter_distance"]) == (7, 2.5, 0.5, 1.25)

@@ -41,6 +41,23 @@ class RunLogger:
         if not self.csv_path.exists():
             with self.csv_path.open("w", newline="") as fh:
                 csv.writer(fh).writerow(CSV_COLUMNS)
+        else:
+            self._migrate_columns()
+
+    def _migrate_columns(self) -> None:
+        """Rewrite a resumed run's CSV under today's columns (by name; columns it lacked stay
+        empty), so that rows appended now line up with the header."""
+        with self.csv_path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            if tuple(reader.fieldnames or ()) == CSV_COLUMNS:
+                return
+            rows = list(reader)
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+        tmp.replace(self.csv_path)
 
     def log(self, metrics: dict[str, float]) -> None:
         if not self.enabled:
