@@ -28,6 +28,7 @@ from maaip.rl.config import RewardConfig
 OPPONENT_XY = slice(223, 225)
 ROOT_VELOCITY_XY = slice(133, 135)
 
+
 def damage_min_reward(received: np.ndarray, scale: float) -> np.ndarray:
     return np.exp(-scale * np.abs(received))
 
