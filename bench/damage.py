@@ -25,6 +25,10 @@ share A of it to closing in on the opponent (``maaip.rl.rewards``; not in the pa
 scale the paper's reward alone did not make the fighters step in). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
 
+``--course K`` keeps every K-th iteration's snapshot of the continuations and, before the
+final table, prints the comparisons at each of them (and writes ``course.json``): whether the
+direction holds over the continuations' course, or only at their last checkpoint.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -35,6 +39,7 @@ another seed). Training runs one process at a time; smoke size:
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -43,8 +48,10 @@ from pathlib import Path
 
 import numpy as np
 
+from maaip.data.takes import atomic_path
 from maaip.eval.reports import RunResult, evaluate_runs, paired_bootstrap_below, write_damage_report
-from maaip.rl.config import cpu_preset
+from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
+from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation
 from maaip.rl.trainer import Trainer, resolve_resume
@@ -108,9 +115,60 @@ def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
     return checks
 
 
+def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
+    """Per iteration that all three continuations kept a snapshot of (multiples of ``every``
+    before their final iteration, whose policy the final table evaluates), the three files."""
+    final = min(load_toml(run / "config.toml").run.iterations for run in runs)
+    kept = [{snapshot_iteration(p): p for p in checkpoint_dir(run).glob("iter_*.pt")
+             if snapshot_iteration(p) % every == 0 and snapshot_iteration(p) < final} for run in runs]
+    common = sorted(set.intersection(*(set(k) for k in kept)))
+    return [[k[it] for k in kept] for it in common]
+
+
+def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, seed: int, out: Path) -> None:
+    """The four comparisons at each kept snapshot of the continuations' course."""
+    rows = []
+    start = load_toml(runs[0] / "config.toml").schedule.control_start  # where the continuations began
+    for snapshots in course_snapshots(runs, every):
+        results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed)
+        checks = direction(results)
+        by = {r.control: r for r in results}
+        rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
+                     "held": sum(ok for _, ok, _ in checks), "sure": sum(p >= 0.95 for _, _, p in checks),
+                     "P": [round(p, 3) for _, _, p in checks],
+                     "received": {c: by[c].received for c in ("none", "damage-min")},
+                     "dealt": {c: by[c].dealt for c in ("none", "damage-max")}})
+    if not rows:
+        print(f"course: no snapshots at multiples of {every} iterations before the last checkpoint")
+        return
+    print(f"\ncourse (snapshots every {every} iterations, the same starts): P of damage-min received < imitation "
+          "and damage-max dealt > imitation, per fighter")
+    print(f"{'iteration':>16}  {'min recv f0/f1':>15}  {'none recv':>15}  {'max dealt':>15}  {'none dealt':>15}"
+          f"  {'P f0 min/max':>13}  {'P f1 min/max':>13}  held  sure")
+
+    def pair(v: list[float]) -> str:
+        return f"{v[0]:.1f}/{v[1]:.1f}"
+
+    for r in rows:
+        p = r["P"]
+        print(f"{r['iteration']:>8} (+{r['continued']:>4})  {pair(r['received']['damage-min']):>15}  "
+              f"{pair(r['received']['none']):>15}  "
+              f"{pair(r['dealt']['damage-max']):>15}  {pair(r['dealt']['none']):>15}  {p[0]:>6.3f}/{p[1]:<6.3f}"
+              f"  {p[2]:>6.3f}/{p[3]:<6.3f}  {r['held']:>3}/4  {r['sure']:>2}/4")
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "course.json") as tmp:
+        tmp.write_text(json.dumps({"every": every, "episodes": episodes, "length": length, "seed": seed,
+                                   "course": rows}, indent=1))
+
+
 def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int, out: Path,
-                        timings: dict[str, float]) -> None:
-    """Evaluate the three continuations on shared starts, write and print the table and the figure."""
+                        timings: dict[str, float], course: int = 0) -> None:
+    """Evaluate the three continuations on shared starts, write and print the table and the figure
+    (after the course at every ``course``-th iteration's snapshot, when it is > 0)."""
+    if course:
+        t = time.perf_counter()
+        evaluate_course(runs, course, episodes, length, seed, out)
+        timings["course"] = time.perf_counter() - t
     t = time.perf_counter()
     results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed)
     timings["evaluation"] = time.perf_counter() - t
@@ -152,11 +210,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (the same starts for every run)")
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: WORK/reports)")
     parser.add_argument("--print-every", type=int, default=10)
+    parser.add_argument("--course", type=int, default=0, metavar="K",
+                        help="keep every K-th iteration's snapshot of the continuations (a multiple of the "
+                             "checkpoint interval) and evaluate the comparisons at each")
     parser.add_argument("--evaluate-only", action="store_true",
                         help="train nothing: evaluate the continuations an earlier run left in --work")
     args = parser.parse_args()
     if (args.single is None) != (args.interaction is None):
         parser.error("--single and --interaction go together")
+    interval = cpu_preset().run.checkpoint_every  # an --imitation-run's own is checked below
+    if args.course < 0 or (args.imitation_run is None and args.course % interval):
+        parser.error(f"--course must be a multiple of the checkpoint interval ({interval}), got {args.course}")
     if args.evaluate_only:
         if args.work is None:
             parser.error("--evaluate-only needs --work, the folder of an earlier bench run")
@@ -164,7 +228,8 @@ def main() -> None:
         missing = [str(r) for r in runs if not r.is_dir()]
         if missing:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
-        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {})
+        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {},
+                            args.course)
         return
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,7 +267,11 @@ def main() -> None:
                              "not imitation only")
             print(f"continuing {imitation} (iteration {source['iteration']}): 3 continuations x {args.extra} "
                   f"(control ramp {ramp})", flush=True)
+            interval = source["config"]["run"]["checkpoint_every"]
             del source
+            if args.course % interval:
+                parser.error(f"--course must be a multiple of {imitation}'s checkpoint interval ({interval}), "
+                             f"got {args.course}")
         else:
             print(f"cpu preset, {config.run.n_envs} envs x horizon {config.run.horizon}; imitation run "
                   f"{args.iterations} iterations, then 3 continuations x {args.extra} (control ramp {ramp})", flush=True)
@@ -219,11 +288,13 @@ def main() -> None:
             run = work / f"cont-{control}"
             options = damage_max_options if control == "damage-max" else None
             trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp, reward_options=options,
-                                         demos=demos, progress=progress_printer(control, args.print_every))
+                                         keep_every=args.course or None, demos=demos,
+                                         progress=progress_printer(control, args.print_every))
             trainer.train()
             timings[control] = time.perf_counter() - t
             runs.append(run)
-        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings)
+        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings,
+                            args.course)
 
 
 if __name__ == "__main__":

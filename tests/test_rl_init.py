@@ -42,6 +42,10 @@ def test_continuation_config_changes_only_reward_and_schedule() -> None:
     assert options.reward == replace(base.reward, control="damage-max", approach_weight=0.5)
     with pytest.raises(ConfigError, match="damage-max reward only"):  # validated like any config
         continuation_config(base, 5, "damage-min", 1, reward_options={"approach_weight": 0.5})
+    kept = continuation_config(base, 5, "damage-max", 1, keep_every=150)
+    assert kept.run == replace(base.run, iterations=6, keep_every=150)
+    with pytest.raises(ConfigError, match="keep_every"):
+        continuation_config(base, 5, "damage-max", 1, keep_every=30)  # snapshots come every 25
 
 
 def test_continuation_starts_from_the_checkpoint_and_switches_the_control_on(source, tmp_path: Path) -> None:

@@ -184,6 +184,9 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"disc": {"interaction_statistics_from": 100}})
     assert from_dict({"disc": {"interaction_statistics": "demonstrations",
                                "interaction_statistics_from": 100}}).disc.interaction_statistics_from == 100
+    with pytest.raises(ConfigError, match="keep_every must be 0 or a multiple of run.checkpoint_every"):
+        from_dict({"run": {"checkpoint_every": 50, "keep_every": 60}})
+    assert from_dict({"run": {"checkpoint_every": 50, "keep_every": 150}}).run.keep_every == 150
     with pytest.raises(ConfigError, match="must be int"):
         from_dict({"run": {"n_envs": "many"}})
     (tmp_path / "bad.toml").write_text("[run\n")

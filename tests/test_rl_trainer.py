@@ -107,6 +107,16 @@ def test_resume_continues_exactly(datasets, tmp_path: Path) -> None:
     assert not torch.equal(fresh.discs[0].net[0].weight, straight.discs[0].net[0].weight)
 
 
+def test_snapshots_at_multiples_of_keep_every_outlive_the_pruning(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    # Snapshots every 2 iterations; the newest one is kept, and those at multiples of 4.
+    Trainer(tiny_config(iterations=10, keep_checkpoints=1, keep_every=4), demos, tmp_path / "run").train()
+    kept = sorted(p.name for p in (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))
+    assert kept == ["iter_000004.pt", "iter_000008.pt", "iter_000010.pt"]
+    Trainer(tiny_config(iterations=4, keep_checkpoints=1), demos, tmp_path / "plain").train()
+    assert sorted(p.name for p in (tmp_path / "plain" / "checkpoints").glob("iter_*.pt")) == ["iter_000004.pt"]
+
+
 def test_cli_refuses_a_stale_dataset(datasets, tmp_path: Path) -> None:
     ds, duo = datasets
     stale = tmp_path / "stale.h5"

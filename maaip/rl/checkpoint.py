@@ -2,7 +2,7 @@
 
 A run folder holds ``checkpoints/last.pt`` (always the newest, complete) and periodic
 ``checkpoints/iter_NNNNNN.pt`` snapshots without the replay buffers (the oldest pruned
-beyond ``keep``). Under torchrun every rank r > 0 also writes ``checkpoints/last.rank<r>.pt``,
+beyond ``keep``, except those at multiples of ``keep_every``). Under torchrun every rank r > 0 also writes ``checkpoints/last.rank<r>.pt``,
 its own random streams, scenes and replay buffers (they differ between ranks), so that a
 resume with the same number of ranks continues exactly; on several machines each one keeps
 the shards of its own ranks in its run folder. The state is a
@@ -31,8 +31,13 @@ def checkpoint_dir(run_dir: Path | str) -> Path:
     return Path(run_dir) / "checkpoints"
 
 
-def save_checkpoint(run_dir: Path | str, state: dict[str, Any], iteration: int, periodic: bool, keep: int = 0) -> Path:
-    """Write ``last.pt`` (and ``iter_NNNNNN.pt`` when ``periodic``) atomically; returns last.pt's path."""
+def save_checkpoint(run_dir: Path | str, state: dict[str, Any], iteration: int, periodic: bool, keep: int = 0,
+                    keep_every: int = 0) -> Path:
+    """Write ``last.pt`` (and ``iter_NNNNNN.pt`` when ``periodic``) atomically; returns last.pt's path.
+
+    Beyond the newest ``keep`` snapshots (0: all), only those of iterations that are multiples
+    of ``keep_every`` (0: none) are kept.
+    """
     from maaip.data.takes import atomic_path
 
     folder = checkpoint_dir(run_dir)
@@ -47,8 +52,14 @@ def save_checkpoint(run_dir: Path | str, state: dict[str, Any], iteration: int, 
             torch.save({**state, "replays": None}, tmp)
         if keep > 0:
             for old in sorted(folder.glob("iter_*.pt"))[:-keep]:
-                old.unlink()
+                if not (keep_every and snapshot_iteration(old) % keep_every == 0):
+                    old.unlink()
     return last
+
+
+def snapshot_iteration(path: Path | str) -> int:
+    """The iteration in a periodic snapshot's name (``iter_NNNNNN.pt``)."""
+    return int(Path(path).stem.removeprefix("iter_"))
 
 
 def find_checkpoint(path: Path | str) -> Path:

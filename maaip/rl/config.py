@@ -37,6 +37,9 @@ class RunConfig:
     checkpoint_every: int = 50
     #: Periodic checkpoints kept besides ``last`` (0: keep all).
     keep_checkpoints: int = 5
+    #: Snapshots at multiples of this many iterations are kept beyond ``keep_checkpoints``
+    #: (0: none), e.g. to evaluate a run's course; a multiple of ``checkpoint_every``.
+    keep_every: int = 0
     #: Probability that an episode starts from a paired state of the interaction dataset.
     rsi_probability: float = 0.5
     max_episode_steps: int = 300
@@ -165,6 +168,11 @@ class TrainConfig:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
             raise ConfigError("run.n_envs and run.horizon must be >= 1 and run.iterations >= 0")
+        if self.run.checkpoint_every < 1 or self.run.keep_checkpoints < 0:
+            raise ConfigError("run.checkpoint_every must be >= 1 and run.keep_checkpoints >= 0")
+        if self.run.keep_every < 0 or self.run.keep_every % self.run.checkpoint_every:
+            raise ConfigError(f"run.keep_every must be 0 or a multiple of run.checkpoint_every "
+                              f"({self.run.checkpoint_every}), got {self.run.keep_every}")
         if self.ppo.minibatches < 1 or self.ppo.epochs < 1:
             raise ConfigError("ppo.minibatches and ppo.epochs must be >= 1")
         if not 0.0 <= self.run.rsi_probability <= 1.0:

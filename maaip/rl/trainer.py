@@ -532,7 +532,9 @@ class Trainer:
             dist_utils.barrier()  # shards complete before last.pt names their iteration
         if not self.dist.is_main:
             return None
-        return save_checkpoint(self.run_dir, self.state_dict(), self.iteration, periodic, self.config.run.keep_checkpoints)
+        run = self.config.run
+        return save_checkpoint(self.run_dir, self.state_dict(), self.iteration, periodic, run.keep_checkpoints,
+                               run.keep_every)
 
     # ---------------------------------------------------------------- loop
     def _on_signal(self, signum: int, _frame: object) -> None:
