@@ -119,8 +119,8 @@ def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
     """Per iteration that all three continuations kept a snapshot of (multiples of ``every``
     before their final iteration, whose policy the final table evaluates), the three files."""
     final = min(load_toml(run / "config.toml").run.iterations for run in runs)
-    kept = [{snapshot_iteration(p): p for p in checkpoint_dir(run).glob("iter_*.pt")
-             if snapshot_iteration(p) % every == 0 and snapshot_iteration(p) < final} for run in runs]
+    snapshots = [{snapshot_iteration(p): p for p in checkpoint_dir(run).glob("iter_*.pt")} for run in runs]
+    kept = [{it: p for it, p in s.items() if it % every == 0 and it < final} for s in snapshots]
     common = sorted(set.intersection(*(set(k) for k in kept)))
     return [[k[it] for k in kept] for it in common]
 

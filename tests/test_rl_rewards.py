@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from maaip.rl.config import ConfigError, cpu_preset, dumps_toml, from_dict, load_toml, paper_preset
+from maaip.rl.config import (ConfigError, RewardConfig, cpu_preset, dumps_toml, from_dict, load_toml,
+                             paper_preset)
 from maaip.rl.mappo import bootstrap_values, bound_loss, gae
 from maaip.rl.networks import GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.config import RewardConfig
 from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, approach_reward, damage_max_control,
                               damage_max_reward, damage_min_reward, heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule, ramp_factor

@@ -2,8 +2,9 @@
 
 A run folder holds ``checkpoints/last.pt`` (always the newest, complete) and periodic
 ``checkpoints/iter_NNNNNN.pt`` snapshots without the replay buffers (the oldest pruned
-beyond ``keep``, except those at multiples of ``keep_every``). Under torchrun every rank r > 0 also writes ``checkpoints/last.rank<r>.pt``,
-its own random streams, scenes and replay buffers (they differ between ranks), so that a
+beyond ``keep``, except those at multiples of ``keep_every``). Under torchrun every rank
+r > 0 also writes ``checkpoints/last.rank<r>.pt``, its own random streams, scenes and
+replay buffers (they differ between ranks), so that a
 resume with the same number of ranks continues exactly; on several machines each one keeps
 the shards of its own ranks in its run folder. The state is a
 plain dict of tensors and Python values (networks, optimisers, normalisers, replay buffers,

@@ -52,12 +52,12 @@ class RunLogger:
             if tuple(reader.fieldnames or ()) == CSV_COLUMNS:
                 return
             rows = list(reader)
-        tmp = self.csv_path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as fh:
+        from maaip.data.takes import atomic_path
+
+        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
             writer.writeheader()
             writer.writerows(rows)
-        tmp.replace(self.csv_path)
 
     def log(self, metrics: dict[str, float]) -> None:
         if not self.enabled:
