@@ -29,6 +29,11 @@ column is the share of the damage dealt that the hands dealt (punches, not body 
 final table, prints the comparisons at each of them (and writes ``course.json``): whether the
 direction holds over the continuations' course, or only at their last checkpoint.
 
+``--reference-starts`` starts the evaluation episodes from the paired states of the
+interaction dataset the runs trained on (mid-bout, as recorded) rather than from random
+placements 1-3 m apart and randomly turned, from which imitation-only fighters rarely touch:
+damage-min can only be below an imitation baseline that gets hit.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -49,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.eval.reports import RunResult, evaluate_runs, paired_bootstrap_below, write_damage_report
+from maaip.eval.reports import RANDOM_STARTS, RunResult, Starts, evaluate_runs, paired_bootstrap_below, write_damage_report
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
@@ -84,7 +89,7 @@ def progress_printer(label: str, every: int):
 def print_table(results: list[RunResult]) -> None:
     r0 = results[0]
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
-          "(mean ± std; an episode ends at the first fall)")
+          f"from {r0.starts} (mean ± std; an episode ends at the first fall)")
     header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
         + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}"
     print(header)
@@ -95,6 +100,16 @@ def print_table(results: list[RunResult]) -> None:
               f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]}")
     print("(hands: share of the damage dealt that the hands dealt; hit: episodes in which the fighter "
           "received any damage)")
+
+
+def training_starts(run: Path) -> Starts:
+    """The paired states of the interaction dataset that ``run``'s checkpoint names (one dataset)."""
+    sources = resolve_resume(run)[1].get("sources") or {}
+    interaction = sources.get("interaction") or []
+    if len(interaction) != 1:
+        raise SystemExit(f"{run}: --reference-starts needs a run trained on one interaction dataset, "
+                         f"its checkpoint names {len(interaction)}")
+    return Starts.from_interaction(interaction[0])
 
 
 def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
@@ -125,12 +140,13 @@ def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
     return [[k[it] for k in kept] for it in common]
 
 
-def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, seed: int, out: Path) -> None:
+def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, seed: int, out: Path,
+                    starts: Starts | None = None) -> None:
     """The four comparisons at each kept snapshot of the continuations' course."""
     rows = []
     start = load_toml(runs[0] / "config.toml").schedule.control_start  # where the continuations began
     for snapshots in course_snapshots(runs, every):
-        results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed)
+        results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed, starts=starts)
         checks = direction(results)
         by = {r.control: r for r in results}
         rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
@@ -158,19 +174,20 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "course.json") as tmp:
         tmp.write_text(json.dumps({"every": every, "episodes": episodes, "length": length, "seed": seed,
+                                   "starts": RANDOM_STARTS if starts is None else starts.source,
                                    "course": rows}, indent=1))
 
 
 def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int, out: Path,
-                        timings: dict[str, float], course: int = 0) -> None:
+                        timings: dict[str, float], course: int = 0, starts: Starts | None = None) -> None:
     """Evaluate the three continuations on shared starts, write and print the table and the figure
     (after the course at every ``course``-th iteration's snapshot, when it is > 0)."""
     if course:
         t = time.perf_counter()
-        evaluate_course(runs, course, episodes, length, seed, out)
+        evaluate_course(runs, course, episodes, length, seed, out, starts)
         timings["course"] = time.perf_counter() - t
     t = time.perf_counter()
-    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed)
+    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, starts=starts)
     timings["evaluation"] = time.perf_counter() - t
     print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
     files = write_damage_report(results, out)
@@ -213,6 +230,9 @@ def main() -> None:
     parser.add_argument("--course", type=int, default=0, metavar="K",
                         help="keep every K-th iteration's snapshot of the continuations (a multiple of the "
                              "checkpoint interval) and evaluate the comparisons at each")
+    parser.add_argument("--reference-starts", action="store_true",
+                        help="start the evaluation episodes from the interaction dataset's paired states (mid-bout, "
+                             "as recorded) instead of random placements 1-3 m apart")
     parser.add_argument("--evaluate-only", action="store_true",
                         help="train nothing: evaluate the continuations an earlier run left in --work")
     args = parser.parse_args()
@@ -228,8 +248,9 @@ def main() -> None:
         missing = [str(r) for r in runs if not r.is_dir()]
         if missing:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
+        starts = training_starts(runs[0]) if args.reference_starts else None
         evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {},
-                            args.course)
+                            args.course, starts)
         return
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -293,8 +314,9 @@ def main() -> None:
             trainer.train()
             timings[control] = time.perf_counter() - t
             runs.append(run)
+        starts = training_starts(runs[0]) if args.reference_starts else None
         evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings,
-                            args.course)
+                            args.course, starts)
 
 
 if __name__ == "__main__":

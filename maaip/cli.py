@@ -393,11 +393,19 @@ def _print_results(results: list, columns: list[tuple[str, str]], title: str, ca
     console.print(table)
 
 
-def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool) -> None:
-    from maaip.eval.reports import evaluate_runs, write_damage_report, write_heading_report
+#: `report damage` and `report heading`: where the seeded episodes start.
+StartsFrom = Annotated[Optional[str], typer.Option(
+    "--starts-from", help="Start the episodes from this interaction dataset's paired states (duo.h5: "
+                          "mid-bout, as recorded) instead of random placements.")]
+
+
+def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
+              starts_from: Optional[str]) -> None:
+    from maaip.eval.reports import Starts, evaluate_runs, write_damage_report, write_heading_report
 
     try:
-        results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading)
+        starts = Starts.from_interaction(starts_from) if starts_from else None
+        results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts)
         files = (write_heading_report if heading else write_damage_report)(results, out)
     except MaaipError as exc:
         fail(str(exc))
@@ -406,11 +414,13 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
         return
     if heading:
         _print_results(results, [("heading_return", "return"), ("falls", "falls")],
-                       f"Average normalised heading return ({episodes} episodes x {length} steps)")
+                       f"Average normalised heading return ({episodes} episodes x {length} steps "
+                       f"from {results[0].starts})")
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
                                  ("episodes_hit", "hit"), ("falls", "falls")],
-                       f"Mean cumulative damage in N ({episodes} episodes x {length} steps)",
+                       f"Mean cumulative damage in N ({episodes} episodes x {length} steps "
+                       f"from {results[0].starts})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
                                "hit: episodes in which the fighter received any damage")
         if not any(r.made_contact for r in results):
@@ -428,9 +438,10 @@ def report_damage(
     seed: Annotated[int, typer.Option(help="Seed of the initial states (the same for every run).")] = 0,
     out: Annotated[str, typer.Option(help="Folder for damage.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    starts_from: StartsFrom = None,
 ) -> None:
     """Damage received and dealt per fighter (the paper's Table 1)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=False)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=False, starts_from=starts_from)
 
 
 @report_app.command("heading")
@@ -441,9 +452,10 @@ def report_heading(
     seed: Annotated[int, typer.Option(help="Seed of the initial states and targets.")] = 0,
     out: Annotated[str, typer.Option(help="Folder for heading.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    starts_from: StartsFrom = None,
 ) -> None:
     """Average normalised heading return per fighter (the paper's Table 2)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=True)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=True, starts_from=starts_from)
 
 
 @app.command()

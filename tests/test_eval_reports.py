@@ -59,6 +59,35 @@ def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path
     assert "none" in (tmp_path / "damage.md").read_text()
 
 
+def test_episodes_start_from_the_interaction_datasets_paired_states(runs) -> None:
+    from maaip.eval.reports import Starts, evaluation_env
+
+    starts = Starts.from_interaction(runs["duo"])
+    assert starts.qpos.shape == (29, 2, 35) and starts.source == str(runs["duo"])
+    qpos, qvel = evaluation_env(6, 10, seed=3, starts=starts).fighter_states()
+    # Every scene holds one recorded frame of both fighters, poses and velocities together.
+    for scene_qpos, scene_qvel in zip(qpos, qvel):
+        (frame,) = np.flatnonzero(np.all(starts.qpos == scene_qpos, axis=(1, 2)))
+        np.testing.assert_array_equal(starts.qvel[frame], scene_qvel)
+    again, _ = evaluation_env(6, 10, seed=3, starts=starts).fighter_states()
+    np.testing.assert_array_equal(again, qpos)  # seeded: every run gets the same frames
+    placed, _ = evaluation_env(6, 10, seed=3).fighter_states()
+    assert not any(np.all(starts.qpos == scene, axis=(1, 2)).any() for scene in placed)
+
+
+def test_damage_report_from_dataset_starts_names_them(runs, tmp_path) -> None:
+    args = ["report", "damage", str(runs["none"]), "--episodes", "2", "--length", "8", "--out", str(tmp_path)]
+    (run,) = json.loads(runner.invoke(app, [*args, "--starts-from", str(runs["duo"]), "--json"]).stdout)["runs"]
+    assert run["starts"] == str(runs["duo"])
+    assert f"from {runs['duo']}" in (tmp_path / "damage.md").read_text()
+    (plain,) = json.loads(runner.invoke(app, [*args, "--json"]).stdout)["runs"]
+    assert plain["starts"] == "random placements"
+    missing = tmp_path / "nowhere.h5"
+    bad = runner.invoke(app, [*args, "--starts-from", str(missing)])
+    assert bad.exit_code == 2 and str(missing) in bad.output and "Traceback" not in bad.output
+    assert len(bad.output.strip().splitlines()) == 1
+
+
 def test_paired_bootstrap_counts_resamples_with_the_lower_mean() -> None:
     from maaip.eval.reports import ReportError, paired_bootstrap_below
 

@@ -1,7 +1,10 @@
 """The paper's evaluation tables: damage (its Table 1) and heading (its Table 2).
 
-Every run is evaluated on the same seeded initial states (the environment's random global
-positions and orientations, drawn from ``seed``), with deterministic policy means.
+Every run is evaluated on the same seeded initial states, with deterministic policy means.
+By default these are the environment's random placements (global positions 1-3 m apart and
+orientations, drawn from ``seed``); with :class:`Starts` from an interaction dataset they are
+its paired states instead (both fighters' poses and velocities at seeded frames of the
+recorded sparring), i.e. the fighters start mid-bout, as in the data.
 
 Damage: ``episodes`` scenes run for up to ``length`` policy steps; an episode ends at the
 first fall of either fighter (as in training). Per fighter, the cumulative contact normal
@@ -36,6 +39,10 @@ class ReportError(MaaipError):
     """A run that cannot be evaluated as asked."""
 
 
+#: RunResult.starts of episodes from the environment's random placements.
+RANDOM_STARTS = "random placements"
+
+
 @dataclass
 class RunResult:
     """One run's evaluation; lists hold one value per fighter."""
@@ -56,6 +63,8 @@ class RunResult:
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
+    #: where the episodes started: "random placements" or the interaction dataset's path
+    starts: str = RANDOM_STARTS
     heading_return: list[float] | None = None
     heading_return_std: list[float] | None = None
     iteration: int = 0
@@ -74,18 +83,49 @@ class RunResult:
         return any(self.episodes_hit)
 
 
+@dataclass(frozen=True)
+class Starts:
+    """Where evaluation episodes start: paired fighter states qpos (K, 2, 35), qvel (K, 2, 34),
+    each episode at one of them drawn with the evaluation seed; ``source`` names them."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    source: str
+
+    @classmethod
+    def from_interaction(cls, path: str | Path) -> Starts:
+        """The paired states of every transition of interaction dataset ``path`` (duo.h5)."""
+        from maaip.data.datasets import read_interaction
+
+        ds = read_interaction(path)
+        if ds.n_transitions == 0:
+            raise ReportError(f"{path}: the interaction dataset holds no states to start from")
+        return cls(ds.qpos, ds.qvel, str(path))
+
+
+
+def evaluation_env(episodes: int, length: int, seed: int, starts: Starts | None = None) -> FightEnv:
+    """One scene per episode, reset to the seeded starts (random placements unless ``starts``)."""
+    if starts is None:
+        return FightEnv(episodes, seed=seed, config=EnvConfig(max_steps=length, reference_probability=0.0))
+    env = FightEnv(episodes, seed=seed, config=EnvConfig(max_steps=length, reference_probability=1.0))
+    env.set_reference_states(starts.qpos, starts.qvel)
+    env.reset()
+    return env
+
+
 def _load(run: str | Path) -> TrainedPolicy:
     if not Path(run).exists():
         raise ReportError(f"{run}: no such run folder")
     return load_policy(run)
 
 
-def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool) -> dict[str, np.ndarray]:
+def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool,
+              starts: Starts | None) -> dict[str, np.ndarray]:
     """Run one episode per scene; sums per scene and fighter until its first end."""
     if policy.heading and not heading:
         raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
-    config = EnvConfig(max_steps=length, reference_probability=0.0)
-    env = FightEnv(episodes, seed=seed, config=config)
+    env = evaluation_env(episodes, length, seed, starts)
     n, f = env.n_envs, env.n_fighters
     targets = None
     if heading:
@@ -122,14 +162,15 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
 
 
 def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200, seed: int = 0,
-                  heading: bool = False) -> list[RunResult]:
-    """Evaluate each run on the same seeded starts; ``heading`` also scores the heading task."""
+                  heading: bool = False, starts: Starts | None = None) -> list[RunResult]:
+    """Evaluate each run on the same seeded starts (random placements, or ``starts``);
+    ``heading`` also scores the heading task."""
     if episodes < 1 or length < 1:
         raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
     results = []
     for run in runs:
         policy = _load(run)
-        sums = _episodes(policy, episodes, length, seed, heading)
+        sums = _episodes(policy, episodes, length, seed, heading, starts)
         received, dealt = sums["received"], sums["dealt"]
         result = RunResult(
             run=str(run), control=policy.config.reward.control, episodes=episodes, length=length,
@@ -139,6 +180,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
+            starts=RANDOM_STARTS if starts is None else starts.source,
         )
         if heading:
             normalised = sums["heading"] / np.maximum(sums["steps"], 1)[:, None]
@@ -169,7 +211,7 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
              "falls": [float(x) for x in r.falls],
              "episodes_hit": [float(x) for x in r.episodes_hit]} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
-                       f"{results[0].length} steps", chart="received", error="received_std", label="control",
+                       f"{results[0].length} steps from {results[0].starts}", chart="received", error="received_std", label="control",
                        ylabel="damage received (N)")
 
 
@@ -178,7 +220,7 @@ def write_heading_report(results: list[RunResult], out_dir: Path | str) -> Table
              "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls]}
             for r in results]
     return write_table(rows, out_dir, "heading", f"Average normalised heading return, {results[0].episodes} "
-                       f"episodes x {results[0].length} steps", chart="heading_return", error="heading_return_std",
+                       f"episodes x {results[0].length} steps from {results[0].starts}", chart="heading_return", error="heading_return_std",
                        label="control", ylabel="normalised return")
 
 
@@ -202,5 +244,5 @@ def rollout_run(run: str | Path, n_envs: int, steps: int, seed: int = 0):
     from maaip.eval.rollout import collect_rollout
 
     policy = _load(run)
-    env = FightEnv(n_envs, seed=seed, config=EnvConfig(max_steps=max(steps, 1), reference_probability=0.0))
+    env = evaluation_env(n_envs, max(steps, 1), seed)
     return collect_rollout(policy_actor(policy), n_envs, steps, seed=seed, env=env)
