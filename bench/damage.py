@@ -20,7 +20,10 @@ them. The per-episode sums are heavy-tailed (most episodes without contact, a fe
 thousands of newtons), so the default is 256 episodes rather than the paper's 32: at 32, single
 episodes decided the comparisons.
 
-The damage-max continuation takes the paper's reward unless ``--approach-weight A`` gives a
+Damage-min takes the paper's weights (w_M 0.1, w_I 0.4, w_C 0.5) unless
+``--damage-min-weights M,I,C`` sets them: ``0.2,0.8,0.5`` keeps the imitation run's weights
+and adds the control reward on top, instead of halving imitation for a reward that is near 1
+whenever nothing touches the fighter. The damage-max continuation takes the paper's reward unless ``--approach-weight A`` gives a
 share A of it to closing in on the opponent (``maaip.rl.rewards``; not in the paper: at this
 scale the paper's reward alone did not make the fighters step in). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
@@ -202,6 +205,17 @@ def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int,
           f"{sure}/4 with bootstrap P >= 0.95 ({'holds for both fighters' if sure == 4 else 'does not hold'})")
 
 
+def weights(text: str) -> tuple[float, float, float]:
+    """``--damage-min-weights``: three non-negative numbers, comma-separated."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"expected three non-negative weights M,I,C, got {text!r}")
+    return values
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--work", type=Path, default=None, help="folder for datasets and runs (default: a temp folder)")
@@ -221,6 +235,9 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
     parser.add_argument("--approach-weight", type=float, default=0.0,
                         help="share of the damage-max reward that pays for closing in (0: the paper's reward)")
+    parser.add_argument("--damage-min-weights", type=weights, default=None, metavar="M,I,C",
+                        help="damage-min's reward weights w_M,w_I,w_C (default: the paper's 0.1,0.4,0.5, which halve "
+                             "the imitation weights of the imitation run's 0.2,0.8)")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -300,15 +317,20 @@ def main() -> None:
             imitation = work / "imitation"
             Trainer(config, demos, imitation, progress=progress_printer("imitation", args.print_every)).train()
             timings["imitation"] = time.perf_counter() - t
-        damage_max_options = {"approach_weight": args.approach_weight}
+        options_of = {"none": None, "damage-max": {"approach_weight": args.approach_weight}}
         print("damage-max: " + (f"with approach weight {args.approach_weight}" if args.approach_weight
                                 else "the paper's reward"))
+        if args.damage_min_weights is not None:
+            w_motion, w_interaction, w_control = args.damage_min_weights
+            options_of["damage-min"] = {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
+                                        "w_control": w_control}
+            print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
         runs = []
         for control in CONTROLS:
             t = time.perf_counter()
             run = work / f"cont-{control}"
-            options = damage_max_options if control == "damage-max" else None
-            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp, reward_options=options,
+            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp,
+                                         reward_options=options_of.get(control),
                                          keep_every=args.course or None, demos=demos,
                                          progress=progress_printer(control, args.print_every))
             trainer.train()
