@@ -103,7 +103,6 @@ class Starts:
         return cls(ds.qpos, ds.qvel, str(path))
 
 
-
 def evaluation_env(episodes: int, length: int, seed: int, starts: Starts | None = None) -> FightEnv:
     """One scene per episode, reset to the seeded starts (random placements unless ``starts``)."""
     if starts is None:
