@@ -23,9 +23,10 @@ episodes decided the comparisons.
 Damage-min takes the paper's weights (w_M 0.1, w_I 0.4, w_C 0.5) unless
 ``--damage-min-weights M,I,C`` sets them: ``0.2,0.8,0.5`` keeps the imitation run's weights
 and adds the control reward on top, instead of halving imitation for a reward that is near 1
-whenever nothing touches the fighter. The damage-max continuation takes the paper's reward unless ``--approach-weight A`` gives a
-share A of it to closing in on the opponent (``maaip.rl.rewards``; not in the paper: at this
-scale the paper's reward alone did not make the fighters step in). The table's ``hands``
+whenever nothing touches the fighter. The damage-max continuation takes the paper's reward
+unless ``--approach-weight A`` gives a share A of it to closing in on the opponent
+(``maaip.rl.rewards``; not in the paper: at this scale the paper's reward alone did not make
+the fighters step in). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
 
 ``--course K`` keeps every K-th iteration's snapshot of the continuations and, before the
@@ -211,7 +212,7 @@ def weights(text: str) -> tuple[float, float, float]:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != 3 or min(values) < 0:
+    if len(values) != 3 or not all(v >= 0 for v in values):  # also refuses nan
         raise argparse.ArgumentTypeError(f"expected three non-negative weights M,I,C, got {text!r}")
     return values
 
