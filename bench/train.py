@@ -8,18 +8,24 @@ from the trainer's own scene states (physics, observations, damage, falls, reset
 mujoco.batch physics and the observation function alone as sub-rows), and the same network passes (policy inference, discriminator scoring, discriminator and PPO
 forward + backward + optimiser steps at the same batch sizes). The figure (last line) is the
 training overhead: trainer time / sum of standalone compute - 1. Goal: <= 0.25.
+
+The same run first trains with the updates on one torch thread (``run.update_threads = 1``, the
+rollout's count) as the baseline, and prints the preset's speed-up over it: the updates run
+while the physics is idle, so on 2 cores they can take both.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 from mujoco.batch import Batch
 
-from maaip.rl.config import cpu_preset
+from maaip.rl.config import TrainConfig, cpu_preset
 from maaip.rl.demos import from_arrays
 from maaip.rl.discriminator import disc_reward, discriminator_loss
 from maaip.rl.mappo import bound_loss
@@ -27,6 +33,7 @@ from maaip.rl.trainer import Trainer
 from maaip.sim.actions import action_to_hinge_targets
 from maaip.sim.env import EnvConfig, FightEnv
 from maaip.sim.observations import BodyStates, observe
+from maaip.threads import torch_threads
 
 PHASES = ("time_env", "time_policy", "time_disc_reward", "time_disc_update", "time_ppo")
 
@@ -101,6 +108,17 @@ def standalone_networks(trainer: Trainer) -> dict[str, float]:
             u = trainer.policy.sample(mu, g)
             trainer.policy.log_prob(mu, u)
         out["time_policy"] = time.perf_counter() - start
+    with torch_threads(trainer.update_threads):  # as the trainer runs them
+        out.update(standalone_updates(trainer, g))
+    return out
+
+
+def standalone_updates(trainer: Trainer, g: torch.Generator) -> dict[str, float]:
+    """Seconds of one iteration's discriminator scoring and updates and PPO update."""
+    cfg = trainer.config
+    T, n, F = cfg.run.horizon, cfg.run.n_envs, 2
+    out = {}
+    with torch.no_grad():
         start = time.perf_counter()
         disc_reward(trainer.discs[0](torch.randn(T, n, F, 446)), "gail", 2.0)
         for k in (1, 2):
@@ -151,25 +169,29 @@ def standalone_networks(trainer: Trainer) -> dict[str, float]:
     return out
 
 
+def train(config: TrainConfig) -> tuple[list[dict], Trainer]:
+    """Train ``config`` on random demonstrations; the iterations' metrics after the warm-up one."""
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(config, random_demos(), tmp, progress=rows.append)
+        trainer.train()
+    return rows[1:], trainer
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--iterations", type=int, default=5, help="timed iterations (after one warm-up)")
     parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
     parser.add_argument("--bf16", action="store_true")
     args = parser.parse_args()
-    import tempfile
-
     config = cpu_preset()
     if args.envs:
         config.run.n_envs = args.envs
     config.run.bf16 = args.bf16
     config.run.iterations = args.iterations + 1
     config.run.checkpoint_every = 10**9
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(config, random_demos(), tmp, progress=rows.append)
-        trainer.train()
-    rows = rows[1:]
+    baseline_rows, _ = train(replace(config, run=replace(config.run, update_threads=1)))
+    rows, trainer = train(config)
     T, n = config.run.horizon, config.run.n_envs
     steps = T * len(rows)
     total = sum(r["time_total"] for r in rows)
@@ -177,9 +199,10 @@ def main() -> None:
     env_alone = standalone_env(trainer, steps)
     physics, obs = standalone_physics(trainer, steps)
     nets = {k: v * len(rows) for k, v in standalone_networks(trainer).items()}
-    torch_threads = torch.get_num_threads()
+    rollout_threads = torch.get_num_threads()
     print(f"cpu preset: {n} envs x 2 fighters, horizon {T}, policy {config.policy.hidden}, "
-          f"disc minibatch {config.disc.minibatch}, torch threads {torch_threads}, bf16 {args.bf16}")
+          f"disc minibatch {config.disc.minibatch}, torch threads {rollout_threads} in rollouts and "
+          f"{trainer.update_threads} in updates, bf16 {args.bf16}")
     print(f"training: {2 * steps * n / total:,.0f} agent-steps/s over {len(rows)} iterations ({total:.2f} s)")
     print(f"{'phase':<18}{'trainer s':>10}{'share':>8}{'standalone s':>14}")
     standalone = {"time_env": env_alone, **nets}
@@ -189,6 +212,9 @@ def main() -> None:
     print(f"{'  observations':<18}{'':>10}{'':>8}{obs:>14.3f}   (observe() on the same body states)")
     other = total - sum(split.values())
     print(f"{'other':<18}{other:>10.3f}{other / total:>8.1%}")
+    baseline = sum(r["time_total"] for r in baseline_rows)
+    print(f"updates on 1 torch thread (baseline, same run): {2 * steps * n / baseline:,.0f} agent-steps/s; "
+          f"speed-up {baseline / total:.2f}x with {trainer.update_threads}")
     compute = sum(standalone.values())
     print(f"standalone compute {compute:.3f} s, trainer {total:.3f} s")
     print(f"training overhead vs standalone compute: {total / compute - 1:+.1%} (goal <= +25%)")

@@ -189,6 +189,14 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
     assert from_dict({"run": {"checkpoint_every": 50, "keep_every": 150}}).run.keep_every == 150
     with pytest.raises(ConfigError, match="must be int"):
         from_dict({"run": {"n_envs": "many"}})
+    with pytest.raises(ConfigError, match=r"reward weights must be finite and >= 0, got reward.w_control = -1.0"):
+        from_dict({"reward": {"w_control": -1}})
+    with pytest.raises(ConfigError, match=r"reward.w_motion = nan"):
+        from_dict({"reward": {"w_motion": float("nan")}})
+    zero = from_dict({"reward": {"w_interaction": 0}}).reward.w_interaction
+    assert zero == 0.0 and isinstance(zero, float)  # TOML integers in float fields are read as floats
+    with pytest.raises(ConfigError, match="run.update_threads must be >= 0"):
+        from_dict({"run": {"update_threads": -2}})
     (tmp_path / "bad.toml").write_text("[run\n")
     with pytest.raises(ConfigError, match="bad.toml: invalid TOML"):
         load_toml(tmp_path / "bad.toml")

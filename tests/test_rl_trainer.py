@@ -17,6 +17,7 @@ from maaip.rl.demos import load_demonstrations
 from maaip.rl.inference import load_policy
 from maaip.rl.logging import CSV_COLUMNS, RunLogger, read_metrics
 from maaip.rl.trainer import Trainer, resolve_resume
+from maaip.threads import available_cores
 from test_rl_data import make_datasets
 
 
@@ -105,6 +106,27 @@ def test_resume_continues_exactly(datasets, tmp_path: Path) -> None:
     fresh = Trainer(tiny_config(iterations=0), demos, tmp_path / "c")
     assert not torch.equal(fresh.policy.net[0].weight, straight.policy.net[0].weight)
     assert not torch.equal(fresh.discs[0].net[0].weight, straight.discs[0].net[0].weight)
+
+
+def test_updates_take_the_cores_the_physics_leaves_idle(datasets, tmp_path: Path) -> None:
+    demos = load_demonstrations(datasets[0], [datasets[1]])
+    trainer = Trainer(tiny_config(iterations=2, update_threads=2), demos, tmp_path / "run")
+    seen: dict[str, set[int]] = {"physics": set(), "disc": set(), "ppo": set()}
+
+    def counted(name, function):
+        def call(*args, **kwargs):
+            seen[name].add(torch.get_num_threads())
+            return function(*args, **kwargs)
+        return call
+
+    trainer.env.step = counted("physics", trainer.env.step)
+    trainer._update_discriminators = counted("disc", trainer._update_discriminators)
+    trainer.ppo.update = counted("ppo", trainer.ppo.update)
+    trainer.train()
+    assert seen == {"physics": {1}, "disc": {2}, "ppo": {2}}  # run.torch_threads = 1 in the rollouts
+    assert torch.get_num_threads() == 1
+    # 0: this process's share of the cores.
+    assert Trainer(tiny_config(iterations=0), demos, tmp_path / "auto").update_threads == available_cores()
 
 
 def test_snapshots_at_multiples_of_keep_every_outlive_the_pruning(datasets, tmp_path: Path) -> None:

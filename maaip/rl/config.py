@@ -6,6 +6,7 @@ with ``--config`` overrides the preset section by section (unknown keys are refu
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,8 @@ from maaip.errors import MaaipError, read_toml
 CONTROL_TASKS = ("none", "damage-min", "damage-max", "heading")
 DISC_LOSSES = ("gail", "lsgan")
 DISC_STATISTICS = ("mixture", "demonstrations")
+#: The reward weights of RewardConfig (imitation-only, then with a control task).
+REWARD_WEIGHTS = ("w_motion", "w_interaction", "w_motion_control", "w_interaction_control", "w_control")
 
 
 class ConfigError(MaaipError):
@@ -34,6 +37,9 @@ class RunConfig:
     #: torch intra-op threads (0: leave torch's default); physics threads (0: all cores).
     torch_threads: int = 0
     physics_threads: int = 0
+    #: torch threads for the discriminator and PPO updates, which run while the physics is idle
+    #: (0: this process's share of the cores, i.e. cores / processes on this machine).
+    update_threads: int = 0
     checkpoint_every: int = 50
     #: Periodic checkpoints kept besides ``last`` (0: keep all).
     keep_checkpoints: int = 5
@@ -168,6 +174,8 @@ class TrainConfig:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
             raise ConfigError("run.n_envs and run.horizon must be >= 1 and run.iterations >= 0")
+        if min(self.run.torch_threads, self.run.physics_threads, self.run.update_threads) < 0:
+            raise ConfigError("run.torch_threads, run.physics_threads and run.update_threads must be >= 0")
         if self.run.checkpoint_every < 1 or self.run.keep_checkpoints < 0:
             raise ConfigError("run.checkpoint_every must be >= 1 and run.keep_checkpoints >= 0")
         if self.run.keep_every < 0 or self.run.keep_every % self.run.checkpoint_every:
@@ -177,6 +185,10 @@ class TrainConfig:
             raise ConfigError("ppo.minibatches and ppo.epochs must be >= 1")
         if not 0.0 <= self.run.rsi_probability <= 1.0:
             raise ConfigError("run.rsi_probability must be in [0, 1]")
+        weights = {k: getattr(self.reward, k) for k in REWARD_WEIGHTS}
+        bad = [f"reward.{k} = {v}" for k, v in weights.items() if not (math.isfinite(v) and v >= 0.0)]
+        if bad:
+            raise ConfigError(f"reward weights must be finite and >= 0, got {', '.join(bad)}")
         if not 0.0 <= self.reward.approach_weight <= 1.0:
             raise ConfigError("reward.approach_weight must be in [0, 1]")
         if self.reward.approach_weight > 0 and self.reward.control != "damage-max":
@@ -200,8 +212,9 @@ def paper_preset() -> TrainConfig:
 def cpu_preset() -> TrainConfig:
     """Small networks and batches that learn visibly within minutes on 2 CPU cores."""
     return TrainConfig(
-        # One torch thread: torch's OpenMP workers and MuJoCo's physics threads fight over 2 cores
-        # (measured: 7x slower iterations with 2 + 2 threads).
+        # One torch thread during rollouts: torch's OpenMP workers and MuJoCo's physics threads
+        # fight over 2 cores (measured: 7x slower iterations with 2 + 2 threads). The updates,
+        # which run while the physics is idle, take every core (update_threads = 0).
         run=RunConfig(n_envs=32, horizon=32, iterations=300, checkpoint_every=25, torch_threads=1),
         policy=PolicyConfig(hidden=[256, 128], sigma=0.055, lr=3e-4),
         value=ValueConfig(hidden=[256, 128], lr=3e-4),
@@ -238,6 +251,7 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
             raise ConfigError(f"{source}: [{section}] must be a table")
         current = getattr(config, section)
         allowed = {f.name: f for f in fields(current)}
+        checked = {}
         for key, value in values.items():
             if key not in allowed:
                 raise ConfigError(f"{source}: unknown key {section}.{key}")
@@ -246,7 +260,8 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
                 value = float(value)
             if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
                 raise ConfigError(f"{source}: {section}.{key} must be {expected.__name__}, got {value!r}")
-        updates[section] = replace(current, **values)
+            checked[key] = value
+        updates[section] = replace(current, **checked)
     try:
         return replace(config, **updates).validate()
     except ConfigError as exc:

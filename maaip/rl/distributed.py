@@ -17,6 +17,8 @@ class DistInfo:
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
+    #: Processes of this run on this machine.
+    local_world_size: int = 1
 
     @property
     def is_main(self) -> bool:
@@ -37,7 +39,8 @@ def setup(device: str) -> DistInfo:
     local = int(os.environ.get("LOCAL_RANK", "0"))
     if device.startswith("cuda"):
         torch.cuda.set_device(local)
-    return DistInfo(rank=dist.get_rank(), world_size=dist.get_world_size(), local_rank=local)
+    return DistInfo(rank=dist.get_rank(), world_size=dist.get_world_size(), local_rank=local,
+                    local_world_size=int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
 
 
 def teardown() -> None:

@@ -43,6 +43,7 @@ from maaip.rl.replay import ReplayBuffer
 from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control, damage_min_reward,
                               heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule
+from maaip.threads import available_cores, torch_threads
 
 N_FIGHTERS = 2
 ACTION_SIZE = 28
@@ -90,6 +91,7 @@ class Trainer:
         self.dist = dist_utils.setup(cfg.run.device)
         if cfg.run.torch_threads > 0:
             torch.set_num_threads(cfg.run.torch_threads)
+        self.update_threads = cfg.run.update_threads or max(1, available_cores() // self.dist.local_world_size)
         rank = self.dist.rank
 
         self.heading = cfg.reward.control == "heading"
@@ -321,34 +323,36 @@ class Trainer:
         buf = self._rollout()
         T, n = cfg.run.horizon, cfg.run.n_envs
 
-        keep = torch.from_numpy(~buf["blowup"])  # (T, n)
-        t0 = time.perf_counter()
-        inputs = self._disc_inputs(buf)
-        self._update_disc_normalizers(inputs, keep)
-        r_m, r_i = self._style_rewards(inputs)
-        w_m, w_i, w_c = self.schedule.weights(self.iteration)
-        reward = w_m * r_m + w_i * r_i + w_c * buf["control"]
-        t_disc_reward = time.perf_counter() - t0
+        # The physics is idle until the next rollout: the networks may take every core.
+        with torch_threads(self.update_threads):
+            keep = torch.from_numpy(~buf["blowup"])  # (T, n)
+            t0 = time.perf_counter()
+            inputs = self._disc_inputs(buf)
+            self._update_disc_normalizers(inputs, keep)
+            r_m, r_i = self._style_rewards(inputs)
+            w_m, w_i, w_c = self.schedule.weights(self.iteration)
+            reward = w_m * r_m + w_i * r_i + w_c * buf["control"]
+            t_disc_reward = time.perf_counter() - t0
 
-        # Episode returns of the weighted reward, per fighter stream.
-        for t in range(T):
-            self.episode_return += reward[t]
-            done = buf["terminated"][t] | buf["truncated"][t] | buf["blowup"][t]
-            ids = buf["done_ids"][t]
-            buf["ended"]["return"].extend(self.episode_return[ids].mean(axis=1).tolist())
-            self.episode_return[done] = 0.0
+            # Episode returns of the weighted reward, per fighter stream.
+            for t in range(T):
+                self.episode_return += reward[t]
+                done = buf["terminated"][t] | buf["truncated"][t] | buf["blowup"][t]
+                ids = buf["done_ids"][t]
+                buf["ended"]["return"].extend(self.episode_return[ids].mean(axis=1).tolist())
+                self.episode_return[done] = 0.0
 
-        t0 = time.perf_counter()
-        disc_stats = self._update_discriminators(inputs, keep)
-        t_disc_update = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            disc_stats = self._update_discriminators(inputs, keep)
+            t_disc_update = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        # The observation statistics take this rollout in before the update; the batch's old
-        # log-probabilities are recomputed with them, so every PPO ratio starts at exactly 1.
-        self.obs_normalizer.update(buf["obs"][keep].to(self.device))
-        batch = self._ppo_batch(buf, torch.from_numpy(reward.astype(np.float32)), keep)
-        ppo_stats = self.ppo.update(batch, self.generator)
-        t_ppo = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            # The observation statistics take this rollout in before the update; the batch's old
+            # log-probabilities are recomputed with them, so every PPO ratio starts at exactly 1.
+            self.obs_normalizer.update(buf["obs"][keep].to(self.device))
+            batch = self._ppo_batch(buf, torch.from_numpy(reward.astype(np.float32)), keep)
+            ppo_stats = self.ppo.update(batch, self.generator)
+            t_ppo = time.perf_counter() - t0
 
         self.agent_steps += T * n * N_FIGHTERS * self.dist.world_size
         total = time.perf_counter() - start

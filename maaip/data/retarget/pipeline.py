@@ -22,10 +22,8 @@ square over all valid target samples of the clip, ``max_error_mm`` the largest,
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,6 +45,7 @@ from maaip.data.retarget.bvh_map import (
 from maaip.data.retarget.solve import FitSettings, Pose, Solver, Targets, fit, foot_penetration, point_errors
 from maaip.data.takes import ActorTake, Take
 from maaip.errors import MaaipError
+from maaip.threads import available_cores, torch_threads
 from maaip.sim.humanoid import BODY_NAMES
 
 if TYPE_CHECKING:
@@ -318,23 +317,11 @@ def _map_actors(function: Callable[[str], Any], names: list[str], workers: int) 
     thread each (more threads per op were slower); torch releases the GIL inside its ops, so
     two actors on two threads use both cores.
     """
-    workers = min(len(names), workers if workers > 0 else (os.cpu_count() or 1))
+    workers = min(len(names), workers if workers > 0 else available_cores())
     if workers <= 1:
         return [function(n) for n in names]
     with ThreadPoolExecutor(max_workers=workers) as pool:
         return list(pool.map(function, names))
-
-
-@contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run with ``n`` torch threads (if n > 0), restoring the previous count afterwards."""
-    before = torch.get_num_threads()
-    if n > 0:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def retarget_take(take: Take, settings: RetargetSettings | None = None) -> TakeFit:
