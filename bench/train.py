@@ -26,7 +26,7 @@ import torch
 from mujoco.batch import Batch
 
 from maaip.rl.config import TrainConfig, cpu_preset
-from maaip.rl.demos import from_arrays
+from maaip.rl.demos import Demonstrations, from_arrays
 from maaip.rl.discriminator import disc_reward, discriminator_loss
 from maaip.rl.mappo import bound_loss
 from maaip.rl.trainer import Trainer
@@ -169,11 +169,11 @@ def standalone_updates(trainer: Trainer, g: torch.Generator) -> dict[str, float]
     return out
 
 
-def train(config: TrainConfig) -> tuple[list[dict], Trainer]:
-    """Train ``config`` on random demonstrations; the iterations' metrics after the warm-up one."""
+def train(config: TrainConfig, demos: Demonstrations) -> tuple[list[dict], Trainer]:
+    """Train ``config`` on ``demos``; the iterations' metrics after the warm-up one."""
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(config, random_demos(), tmp, progress=rows.append)
+        trainer = Trainer(config, demos, tmp, progress=rows.append)
         trainer.train()
     return rows[1:], trainer
 
@@ -190,8 +190,9 @@ def main() -> None:
     config.run.bf16 = args.bf16
     config.run.iterations = args.iterations + 1
     config.run.checkpoint_every = 10**9
-    baseline_rows, _ = train(replace(config, run=replace(config.run, update_threads=1)))
-    rows, trainer = train(config)
+    demos = random_demos()
+    baseline_rows, _ = train(replace(config, run=replace(config.run, update_threads=1)), demos)
+    rows, trainer = train(config, demos)
     T, n = config.run.horizon, config.run.n_envs
     steps = T * len(rows)
     total = sum(r["time_total"] for r in rows)

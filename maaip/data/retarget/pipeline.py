@@ -45,8 +45,8 @@ from maaip.data.retarget.bvh_map import (
 from maaip.data.retarget.solve import FitSettings, Pose, Solver, Targets, fit, foot_penetration, point_errors
 from maaip.data.takes import ActorTake, Take
 from maaip.errors import MaaipError
-from maaip.threads import available_cores, torch_threads
 from maaip.sim.humanoid import BODY_NAMES
+from maaip.threads import available_cores, torch_threads
 
 if TYPE_CHECKING:
     from maaip.data.datasets import MotionClip
