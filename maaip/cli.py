@@ -423,9 +423,12 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                        f"from {results[0].starts})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
                                "hit: episodes in which the fighter received any damage")
+        for r in results:
+            console.print(f"{Path(r.run).name or r.run}: the fighters stayed {r.distance_m:.2f} m apart on average, "
+                          f"{r.closest_m:.2f} m at their closest (per episode, averaged)", highlight=False)
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
-                          "(`maaip report imitation` shows their distance, and punches thrown and landed per minute)",
+                          "(`maaip report imitation` shows the punches they throw and land per minute)",
                           highlight=False)
     console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
 

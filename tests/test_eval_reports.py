@@ -115,7 +115,23 @@ def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> 
     row = r"\s+".join(re.escape(c) for c in ["none", *cells])
     assert re.search(row, table.output), table.output
     assert "hit: episodes in which the fighter received any damage" in table.output
+    apart = f"{run['distance_m']:.2f} m apart on average, {run['closest_m']:.2f} m at their closest"
+    assert apart in " ".join(table.output.split()), table.output
     assert max(run["received"]) == 0.0  # 6 steps from >= 1 m apart: nobody is reached
+
+
+def test_damage_report_measures_how_far_apart_the_fighters_stay(runs) -> None:
+    from maaip.eval.reports import evaluate_runs, evaluation_env
+
+    qpos, _ = evaluation_env(4, 1, seed=5).fighter_states()
+    start = np.linalg.norm(qpos[:, 0, :2] - qpos[:, 1, :2], axis=-1)  # the pelvis roots
+    assert np.all((start >= 1.0) & (start <= 3.0))  # the random placements' separation
+    (one_step,) = evaluate_runs([runs["none"]], episodes=4, length=1, seed=5)
+    assert one_step.distance_m == pytest.approx(start.mean()) and one_step.closest_m == pytest.approx(start.mean())
+    (longer,) = evaluate_runs([runs["none"]], episodes=4, length=40, seed=5)
+    # The closest approach includes the start, and no mean is below its episode's minimum.
+    assert longer.closest_m <= start.mean() + 1e-9 and longer.closest_m <= longer.distance_m
+    assert longer.distance_m != pytest.approx(start.mean())  # the fighters moved
 
 
 def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:

@@ -60,6 +60,10 @@ class RunResult:
     falls: list[int]
     #: episodes in which each fighter received any damage
     episodes_hit: list[int]
+    #: horizontal pelvis distance (m) between the fighters, per episode its mean over the
+    #: steps and its minimum (closest approach), both then averaged over the episodes
+    distance_m: float
+    closest_m: float
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
@@ -134,10 +138,16 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
     sums = {k: np.zeros((n, f)) for k in ("received", "dealt", "dealt_by_hands", "heading")}
     steps = np.zeros(n)
     fell = np.zeros((n, f), dtype=bool)
+    distance = np.zeros(n)
+    closest = np.full(n, np.inf)
     for _ in range(length):
+        states = env.body_states()  # the state acted on, as in maaip.eval.rollout
+        apart = np.linalg.norm(states.pos[:, 0, 0, :2] - states.pos[:, 1, 0, :2], axis=-1)
+        distance += live * apart
+        closest = np.where(live, np.minimum(closest, apart), closest)
         heading_input = None
         if policy.heading and targets is not None:
-            yaw = root_yaw(env.body_states().quat[:, :, 0])
+            yaw = root_yaw(states.quat[:, :, 0])
             heading_input = heading_in_local_frame(targets.directions, yaw)
         actions = policy.act(env.obs, deterministic=True, heading=heading_input)
         result = env.step(actions)
@@ -157,6 +167,8 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
             break
     sums["steps"] = steps
     sums["fell"] = fell
+    sums["distance"] = distance / np.maximum(steps, 1)
+    sums["closest"] = closest
     return sums
 
 
@@ -178,6 +190,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             dealt_by_hands=sums["dealt_by_hands"].mean(0).tolist(),
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
+            distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
             starts=RANDOM_STARTS if starts is None else starts.source,
         )
@@ -208,7 +221,8 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
              "dealt": r.dealt, "dealt_std": r.dealt_std, "dealt_by_hands": r.dealt_by_hands,
              "falls": [float(x) for x in r.falls],
-             "episodes_hit": [float(x) for x in r.episodes_hit]} for r in results]
+             "episodes_hit": [float(x) for x in r.episodes_hit], "distance_m": r.distance_m,
+             "closest_m": r.closest_m} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
                        f"{results[0].length} steps from {results[0].starts}", chart="received", error="received_std", label="control",
                        ylabel="damage received (N)")
