@@ -12,7 +12,9 @@ force received on head, torso and pelvis (N) over the episode, and the same deal
 opponent, averaged over episodes (std as spread), and the number of episodes in which each
 fighter was hit at all. These sums are heavy-tailed (a clinch or a fall onto the opponent
 adds thousands of newtons in one episode), so comparisons between runs are best read with
-:func:`paired_bootstrap_below` on the per-episode sums.
+:func:`paired_bootstrap_below` on the per-episode sums. Beside them, how far apart the
+fighters stayed (horizontal pelvis distance: its mean over each episode's steps and its
+minimum, each averaged over the episodes), since fighters that never close in cannot be hit.
 
 Heading: each fighter gets a target direction, redrawn as in training; its normalised
 task return is the mean per-step heading reward (:func:`maaip.rl.rewards.heading_reward`,
