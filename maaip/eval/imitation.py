@@ -360,14 +360,19 @@ def falls_per_minute(fallen: np.ndarray, rate: float) -> np.ndarray:
     return fallen.sum(axis=(0, 1)) / minutes
 
 
-def mean_fighter_distance(root_pos: np.ndarray) -> float:
-    """Mean horizontal pelvis distance (m) over all steps and fighter pairs; root_pos (T, E, F, 3)."""
+def fighter_distances(root_pos: np.ndarray) -> np.ndarray:
+    """(..., P) horizontal pelvis distance (m) of each of the P fighter pairs; root_pos (..., F, 3)."""
     xy = np.asarray(root_pos, dtype=np.float64)[..., :2]
-    n = xy.shape[2]
+    n = xy.shape[-2]
     if n < 2:
         raise ValueError("engagement needs at least two fighters")
-    pairs = [np.linalg.norm(xy[:, :, i] - xy[:, :, j], axis=-1) for i in range(n) for j in range(i + 1, n)]
-    return float(np.mean(pairs))
+    return np.stack([np.linalg.norm(xy[..., i, :] - xy[..., j, :], axis=-1)
+                     for i in range(n) for j in range(i + 1, n)], axis=-1)
+
+
+def mean_fighter_distance(root_pos: np.ndarray) -> float:
+    """Mean horizontal pelvis distance (m) over all steps and fighter pairs; root_pos (T, E, F, 3)."""
+    return float(fighter_distances(root_pos).mean())
 
 
 def hits_per_minute(dealt: np.ndarray, rate: float, threshold: float = 10.0,

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from maaip.errors import MaaipError
+from maaip.eval.imitation import fighter_distances
 from maaip.eval.tables import TableFiles, write_table
 from maaip.rl.inference import TrainedPolicy, load_policy
 from maaip.rl.rewards import HeadingTargets, heading_in_local_frame, heading_reward, root_yaw
@@ -144,7 +145,7 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
     closest = np.full(n, np.inf)
     for _ in range(length):
         states = env.body_states()  # the state acted on, as in maaip.eval.rollout
-        apart = np.linalg.norm(states.pos[:, 0, 0, :2] - states.pos[:, 1, 0, :2], axis=-1)
+        (apart,) = fighter_distances(states.pos[:, :, 0]).T  # the one pair's, per scene
         distance += live * apart
         closest = np.where(live, np.minimum(closest, apart), closest)
         heading_input = None
