@@ -366,14 +366,18 @@ def _print_imitation(report, run: str) -> None:
     for label, cell in rows:
         scores.add_row(label, *("-" if p is None else cell(p) for p in priors))
     console.print(scores)
-    engagement = Table(title=f"engagement (fighters {report.mean_distance_m:.2f} m apart on average)")
+    engagement = Table(title=f"engagement (fighters {report.mean_distance_m:.2f} m apart on average)",
+                       caption="thrown: a hand 0.5 m ahead of the pelvis; on target: a glove within 1 cm of "
+                               "the opponent's head, torso or pelvis. Counted apart: hooks and short "
+                               "punches reach the target without counting as thrown.",
+                       caption_justify="left")
     for column in ("per fighter", "f0", "f1", "data f0", "data f1"):
         engagement.add_column(column, justify="left" if column == "per fighter" else "right")
     for label, rollout, data in (("falls / min", report.falls_per_minute, []),
                                  ("hits / min (> 10 N)", report.hits_per_minute, []),
                                  ("hand speed (m/s)", report.hand_speed_m_s, report.data_hand_speed_m_s),
                                  ("punches thrown / min", report.punches_per_minute, report.data_punches_per_minute),
-                                 ("punches landed / min", report.landed_per_minute, report.data_landed_per_minute)):
+                                 ("gloves on target / min", report.landed_per_minute, report.data_landed_per_minute)):
         cells = [f"{v:.2f}" for v in rollout] or ["-", "-"]
         engagement.add_row(label, *cells, *([f"{v:.2f}" for v in data] or ["-", "-"]))
     console.print(engagement)

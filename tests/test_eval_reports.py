@@ -188,5 +188,5 @@ def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     result = runner.invoke(app, ["report", "imitation", str(runs["none"]), "--single", str(runs["ds"]),
                                  "--interaction", str(runs["duo"]), "--envs", "2", "--steps", "40"])
     assert result.exit_code == 0, result.output
-    assert "2 scenes x 40 steps" in result.stdout and "punches landed / min" in result.stdout
+    assert "2 scenes x 40 steps" in result.stdout and "gloves on target / min" in result.stdout
     assert f"{report['interaction']['nearest_neighbour']['ratio']:.2f}" in result.stdout  # the same seeded scenes

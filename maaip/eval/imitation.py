@@ -44,7 +44,9 @@ frames are most of the data; the punch rate and the mean hand speed (also beside
 show it. Punches landed per minute, for both too: a step where a fighter's glove comes within
 ``LANDED_GAP_M`` of the opponent's head, torso or pelvis geoms (the bodies damage is counted
 on) after a step where it was not, judged from the fighters' poses alone, so that the motion
-data, which has no forces, is measured the same way.
+data, which has no forces, is measured the same way. Thrown and landed are counted apart (hooks
+and short punches land without reaching ``PUNCH_REACH_M``), so landed can exceed thrown; the
+CLI's table calls landed "gloves on target" for that reason.
 """
 
 from __future__ import annotations
