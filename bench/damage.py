@@ -38,6 +38,12 @@ interaction dataset the runs trained on (mid-bout, as recorded) rather than from
 placements 1-3 m apart and randomly turned, from which imitation-only fighters rarely touch:
 damage-min can only be below an imitation baseline that gets hit.
 
+``--interaction-statistics demonstrations`` switches all three continuations' interaction
+discriminators to the interaction data's own input statistics at their first iteration
+(``[disc] interaction_statistics``; the twin included, so the three still differ only in their
+rewards): under them the opponent's distance counts in the data's spread, and continued
+imitation runs kept the data's range where the mixture's drifted apart.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -239,6 +245,9 @@ def main() -> None:
     parser.add_argument("--damage-min-weights", type=weights, default=None, metavar="M,I,C",
                         help="damage-min's reward weights w_M,w_I,w_C (default: the paper's 0.1,0.4,0.5, which halve "
                              "the imitation weights of the imitation run's 0.2,0.8)")
+    parser.add_argument("--interaction-statistics", choices=("mixture", "demonstrations"), default=None,
+                        help="the interaction discriminators' input statistics in all three continuations, "
+                             "switched at their first iteration (default: the imitation run's)")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -326,13 +335,17 @@ def main() -> None:
             options_of["damage-min"] = {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
                                         "w_control": w_control}
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
+        if args.interaction_statistics is not None:
+            print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "
+                  "first iteration")
         runs = []
         for control in CONTROLS:
             t = time.perf_counter()
             run = work / f"cont-{control}"
             trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp,
                                          reward_options=options_of.get(control),
-                                         keep_every=args.course or None, demos=demos,
+                                         keep_every=args.course or None,
+                                         interaction_statistics=args.interaction_statistics, demos=demos,
                                          progress=progress_printer(control, args.print_every))
             trainer.train()
             timings[control] = time.perf_counter() - t

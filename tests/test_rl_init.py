@@ -73,6 +73,24 @@ def test_continuation_starts_from_the_checkpoint_and_switches_the_control_on(sou
     assert resolve_resume(src)[1]["iteration"] == 2
 
 
+def test_continuation_switches_the_interaction_statistics_to_the_data_at_its_first_iteration(source, tmp_path: Path) -> None:
+    base = cpu_preset()
+    config = continuation_config(base, 120, "none", 30, interaction_statistics="demonstrations")
+    assert config.disc == replace(base.disc, interaction_statistics="demonstrations", interaction_statistics_from=120)
+    back = continuation_config(config, 150, "none", 30, interaction_statistics="mixture")
+    assert back.disc == base.disc  # the mixture again, and no switch iteration left (it would be refused)
+    src, demos = source
+    assert resolve_resume(src)[0].disc.interaction_statistics == "mixture"
+    trainer = build_continuation(src, tmp_path / "data", "none", 1, interaction_statistics="demonstrations", demos=demos)
+    mixture = [(d.normalizer.count.clone(), d.normalizer.mean.clone()) for d in trainer.discs[1:]]
+    assert all(count > len(data) for (count, _), data in zip(mixture, trainer.demo_tensors[1:]))  # agents taken in
+    trainer.train()
+    for d, data in zip(trainer.discs[1:], trainer.demo_tensors[1:]):  # D^I_0, D^I_1: the data's statistics alone
+        assert d.normalizer.count == len(data)
+        assert torch.allclose(d.normalizer.mean, data.double().mean(0))
+    assert resolve_resume(tmp_path / "data")[0].disc.interaction_statistics_from == 2
+
+
 def test_imitation_continuation_equals_resuming_the_source(source, tmp_path: Path) -> None:
     src, demos = source
     copy = tmp_path / "copy"

@@ -103,16 +103,19 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
 
 def continuation_config(config: TrainConfig, iteration: int, control: str, extra_iterations: int,
                         control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
-                        keep_every: int | None = None) -> TrainConfig:
+                        keep_every: int | None = None, interaction_statistics: str | None = None) -> TrainConfig:
     """``config`` with ``reward.control`` replaced, the control reward switched on at ``iteration``
     (the checkpoint's) with a linear ramp of ``control_ramp`` iterations (default: the config's
     ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``;
     ``reward_options`` set further ``[reward]`` fields (e.g. ``approach_weight``), ``keep_every``
-    sets ``run.keep_every`` (snapshots kept for the run's course).
+    sets ``run.keep_every`` (snapshots kept for the run's course). ``interaction_statistics``
+    ("mixture" or "demonstrations") sets ``disc.interaction_statistics``; "demonstrations"
+    holds from ``iteration`` on, so the switch comes at the continuation's first iteration.
 
-    Only the reward, the schedule and which snapshots are kept change, so the checkpoint's
-    networks, normalisers, discriminators and optimisers fit the new run unchanged; the heading
-    task is refused (it adds two policy and value inputs).
+    Only the reward, the schedule, the interaction discriminators' input statistics and which
+    snapshots are kept change, so the checkpoint's networks, normalisers, discriminators and
+    optimisers fit the new run unchanged; the heading task is refused (it adds two policy and
+    value inputs).
     """
     if "heading" in (control, config.reward.control):
         raise TrainError("a continuation cannot switch to or from the heading task (it changes the network inputs)")
@@ -124,9 +127,14 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     run = replace(config.run, iterations=iteration + extra_iterations)
     if keep_every is not None:
         run = replace(run, keep_every=keep_every)
+    disc = config.disc
+    if interaction_statistics is not None:
+        disc = replace(disc, interaction_statistics=interaction_statistics,
+                       interaction_statistics_from=iteration if interaction_statistics == "demonstrations" else 0)
     return replace(
         config,
         run=run,
+        disc=disc,
         reward=replace(config.reward, control=control, **(reward_options or {})),
         schedule=replace(config.schedule, control_start=iteration, control_ramp=ramp),
     ).validate()
@@ -134,7 +142,8 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
 
 def build_continuation(source: Path | str, out: Path | str, control: str, extra_iterations: int, *,
                        control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
-                       keep_every: int | None = None, demos: Demonstrations | None = None,
+                       keep_every: int | None = None, interaction_statistics: str | None = None,
+                       demos: Demonstrations | None = None,
                        progress: Callable[[dict], None] | None = None) -> Trainer:
     """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
 
@@ -153,7 +162,7 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
     if (checkpoint_dir(out) / "last.pt").exists():
         raise TrainError(f"{out}: already holds a run; pick another folder")
     config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp,
-                                 reward_options, keep_every)
+                                 reward_options, keep_every, interaction_statistics)
     if demos is None:
         sources = state.get("sources") or {}
         if not sources.get("single") or not sources.get("interaction"):
