@@ -101,15 +101,17 @@ def print_table(results: list[RunResult]) -> None:
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
           f"from {r0.starts} (mean ± std; an episode ends at the first fall)")
     header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
-        + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}{'apart m':>12}"
+        + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}{'apart m':>12}{'steps':>7}"
     print(header)
     for r in results:
         cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
         hit, hands = r.episodes_hit, r.hands_share
         print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hands[0]:>8.2f}/{hands[1]:<4.2f}"
-              f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]:<4}{r.distance_m:>6.2f}/{r.closest_m:.2f}")
+              f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]:<4}{r.distance_m:>6.2f}/{r.closest_m:.2f}"
+              f"{r.bout_steps:>7.0f}")
     print("(hands: share of the damage dealt that the hands dealt; hit: episodes in which the fighter "
-          "received any damage; apart: the fighters' distance, per episode its mean/its minimum, averaged)")
+          "received any damage; apart: the fighters' distance, per episode its mean/its minimum, averaged; "
+          "steps: the episodes' mean length, shorter where a fighter fell)")
 
 
 def training_starts(run: Path) -> Starts:

@@ -428,8 +428,8 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                        caption="hands: share of the damage dealt by the hands (punches)\n"
                                "hit: episodes in which the fighter received any damage")
         for r in results:
-            console.print(f"{Path(r.run).name or r.run}: the fighters stayed {r.distance_m:.2f} m apart on average, "
-                          f"{r.closest_m:.2f} m at their closest", highlight=False)
+            console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
+                          f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
                           "(`maaip report imitation` shows the punches they throw and land per minute)",

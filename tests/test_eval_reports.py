@@ -115,7 +115,8 @@ def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> 
     row = r"\s+".join(re.escape(c) for c in ["none", *cells])
     assert re.search(row, table.output), table.output
     assert "hit: episodes in which the fighter received any damage" in table.output
-    apart = f"{run['distance_m']:.2f} m apart on average, {run['closest_m']:.2f} m at their closest"
+    apart = (f"fighters {run['distance_m']:.2f} m apart on average, {run['closest_m']:.2f} m at the closest; "
+             f"bouts of {run['bout_steps']:.0f} steps")
     assert apart in " ".join(table.output.split()), table.output
     assert max(run["received"]) == 0.0  # 6 steps from >= 1 m apart: nobody is reached
 
@@ -132,6 +133,7 @@ def test_damage_report_measures_how_far_apart_the_fighters_stay(runs) -> None:
     # The closest approach includes the start, and no mean is below its episode's minimum.
     assert longer.closest_m <= start.mean() + 1e-9 and longer.closest_m <= longer.distance_m
     assert longer.distance_m != pytest.approx(start.mean())  # the fighters moved
+    assert one_step.bout_steps == 1.0 and 1.0 <= longer.bout_steps <= 40.0
 
 
 def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:

@@ -14,7 +14,8 @@ fighter was hit at all. These sums are heavy-tailed (a clinch or a fall onto the
 adds thousands of newtons in one episode), so comparisons between runs are best read with
 :func:`paired_bootstrap_below` on the per-episode sums. Beside them, how far apart the
 fighters stayed (horizontal pelvis distance: its mean over each episode's steps and its
-minimum, each averaged over the episodes), since fighters that never close in cannot be hit.
+minimum, each averaged over the episodes), since fighters that never close in cannot be hit,
+and how long the episodes lasted (a run that falls sooner has less time to be hit).
 
 Heading: each fighter gets a target direction, redrawn as in training; its normalised
 task return is the mean per-step heading reward (:func:`maaip.rl.rewards.heading_reward`,
@@ -67,6 +68,9 @@ class RunResult:
     #: steps and its minimum (closest approach), both then averaged over the episodes
     distance_m: float
     closest_m: float
+    #: steps per episode until it ended (at the first fall, or at ``length``), averaged over the
+    #: episodes: the sums are per episode, so a run that falls sooner has less time to be hit
+    bout_steps: float
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
@@ -194,6 +198,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
+            bout_steps=float(sums["steps"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
             starts=RANDOM_STARTS if starts is None else starts.source,
         )
@@ -225,7 +230,7 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
              "dealt": r.dealt, "dealt_std": r.dealt_std, "dealt_by_hands": r.dealt_by_hands,
              "falls": [float(x) for x in r.falls],
              "episodes_hit": [float(x) for x in r.episodes_hit], "distance_m": r.distance_m,
-             "closest_m": r.closest_m} for r in results]
+             "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
     return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
                        f"{results[0].length} steps from {results[0].starts}", chart="received", error="received_std", label="control",
                        ylabel="damage received (N)")
