@@ -18,7 +18,10 @@ it (4 comparisons), and how many of them hold beyond the choice of starts: a pai
 over the shared episodes (:func:`maaip.eval.reports.paired_bootstrap_below`) puts P >= 0.95 on
 them. The per-episode sums are heavy-tailed (most episodes without contact, a few clinches with
 thousands of newtons), so the default is 256 episodes rather than the paper's 32: at 32, single
-episodes decided the comparisons.
+episodes decided the comparisons. Before the figure, the same four comparisons per minute on
+their feet (the sums over the summed episode lengths, bootstrapped alike): an episode ends at
+the first fall, so a run that falls less has more time to be hit. They are a reading aid, not
+the paper's measure, and the figure does not use them.
 
 Damage-min takes the paper's weights (w_M 0.1, w_I 0.4, w_C 0.5) unless
 ``--damage-min-weights M,I,C`` sets them: ``0.2,0.8,0.5`` keeps the imitation run's weights
@@ -70,6 +73,7 @@ from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation
 from maaip.rl.trainer import Trainer, resolve_resume
+from maaip.sim.scene import POLICY_HZ
 
 CONTROLS = ("none", "damage-min", "damage-max")
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,21 +128,34 @@ def training_starts(run: Path) -> Starts:
     return Starts.from_interaction(interaction[0])
 
 
-def direction(results: list[RunResult]) -> list[tuple[str, bool, float]]:
+def direction(results: list[RunResult], per_minute: bool = False) -> list[tuple[str, bool, float]]:
     """The paper's four comparisons (min received < imitation received, max dealt > imitation dealt),
-    each with its paired-bootstrap probability over the shared episodes."""
+    each with its paired-bootstrap probability over the shared episodes. ``per_minute`` compares
+    the damage per minute on their feet instead of per episode (not the paper's measure: it does
+    not credit a run for falling sooner, which leaves less time to be hit)."""
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
-    low_received, base_received = np.asarray(low.received_per_episode), np.asarray(base.received_per_episode)
-    base_dealt, high_dealt = np.asarray(base.dealt_per_episode), np.asarray(high.dealt_per_episode)
+
+    def series(r: RunResult, key: str) -> tuple[np.ndarray, np.ndarray | None, list[float]]:
+        sums = np.asarray(getattr(r, f"{key}_per_episode"))
+        if not per_minute:
+            return sums, None, getattr(r, key)
+        steps = np.asarray(r.steps_per_episode)
+        return sums, steps, (sums.sum(0) / steps.sum() * POLICY_HZ * 60).tolist()
+
+    (low_r, low_s, low_v), (base_r, base_s, base_rv) = series(low, "received"), series(base, "received")
+    (base_d, _, base_dv), (high_d, high_s, high_v) = series(base, "dealt"), series(high, "dealt")
+    unit = " N/min" if per_minute else ""
     checks = []
     for f in range(2):
-        p = paired_bootstrap_below(low_received[:, f], base_received[:, f])
-        checks.append((f"fighter {f}: damage-min received {low.received[f]:.1f} < imitation {base.received[f]:.1f}",
-                       low.received[f] < base.received[f], p))
-        p = paired_bootstrap_below(base_dealt[:, f], high_dealt[:, f])
-        checks.append((f"fighter {f}: damage-max dealt {high.dealt[f]:.1f} > imitation {base.dealt[f]:.1f}",
-                       high.dealt[f] > base.dealt[f], p))
+        steps = {} if not per_minute else {"a_steps": low_s, "b_steps": base_s}
+        p = paired_bootstrap_below(low_r[:, f], base_r[:, f], **steps)
+        checks.append((f"fighter {f}: damage-min received {low_v[f]:.1f} < imitation {base_rv[f]:.1f}{unit}",
+                       low_v[f] < base_rv[f], p))
+        steps = {} if not per_minute else {"a_steps": base_s, "b_steps": high_s}
+        p = paired_bootstrap_below(base_d[:, f], high_d[:, f], **steps)
+        checks.append((f"fighter {f}: damage-max dealt {high_v[f]:.1f} > imitation {base_dv[f]:.1f}{unit}",
+                       high_v[f] > base_dv[f], p))
     return checks
 
 
@@ -205,6 +222,13 @@ def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int,
     files = write_damage_report(results, out)
     print_table(results)
     print("wrote " + ", ".join(str(p) for p in files.paths()))
+    rates = direction(results, per_minute=True)
+    print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
+          "sooner has less time to be hit):")
+    for text, ok, p in rates:
+        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
+    print(f"  {sum(ok for _, ok, _ in rates)}/4 hold, {sum(p >= 0.95 for _, _, p in rates)}/4 with P >= 0.95")
+    print("per episode (the paper's measure):")
     checks = direction(results)
     for text, ok, p in checks:
         print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")

@@ -100,6 +100,15 @@ def test_paired_bootstrap_counts_resamples_with_the_lower_mean() -> None:
     assert paired_bootstrap_below(heavy, np.ones(32), resamples=4000) == pytest.approx((31 / 32) ** 32, abs=0.03)
     with pytest.raises(ReportError, match="equal-length"):
         paired_bootstrap_below(np.zeros(3), np.zeros(4))
+    # Per step on its feet: a receives more per episode than b but stays up twice as long, so its
+    # rate is lower in every resample (2 N per step against 3), though its mean sum is higher.
+    a, b = np.full(32, 40.0), np.full(32, 30.0)
+    assert paired_bootstrap_below(a, b) == 0.0
+    assert paired_bootstrap_below(a, b, a_steps=np.full(32, 20.0), b_steps=np.full(32, 10.0)) == 1.0
+    with pytest.raises(ReportError, match="both"):
+        paired_bootstrap_below(a, b, a_steps=np.ones(32))
+    with pytest.raises(ReportError, match="positive"):
+        paired_bootstrap_below(a, b, a_steps=np.zeros(32), b_steps=np.ones(32))
 
 
 def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:
@@ -134,6 +143,7 @@ def test_damage_report_measures_how_far_apart_the_fighters_stay(runs) -> None:
     assert longer.closest_m <= start.mean() + 1e-9 and longer.closest_m <= longer.distance_m
     assert longer.distance_m != pytest.approx(start.mean())  # the fighters moved
     assert one_step.bout_steps == 1.0 and 1.0 <= longer.bout_steps <= 40.0
+    assert one_step.steps_per_episode == [1.0] * 4 and np.mean(longer.steps_per_episode) == pytest.approx(longer.bout_steps)
 
 
 def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:

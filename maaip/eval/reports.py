@@ -74,6 +74,8 @@ class RunResult:
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
+    #: (episodes,): each episode's length in steps, the denominators of per-minute rates
+    steps_per_episode: list[float]
     #: where the episodes started: "random placements" or the interaction dataset's path
     starts: str = RANDOM_STARTS
     heading_return: list[float] | None = None
@@ -200,6 +202,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
             bout_steps=float(sums["steps"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
+            steps_per_episode=sums["steps"].tolist(),
             starts=RANDOM_STARTS if starts is None else starts.source,
         )
         if heading:
@@ -210,19 +213,31 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
     return results
 
 
-def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, seed: int = 0) -> float:
+def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, seed: int = 0,
+                           a_steps: np.ndarray | None = None, b_steps: np.ndarray | None = None) -> float:
     """Share of bootstrap resamples in which mean(a) < mean(b), for per-episode sums on shared starts.
 
     ``a`` and ``b`` (E,) come from the same E seeded starts, so episodes are resampled as pairs:
     indices i_1..i_E drawn with replacement, then the means of a[i] and b[i] compared. A value
     near 1 says a's mean is below b's beyond what the choice of starts explains; ties (e.g. both
     all zero) count as not below.
+
+    With ``a_steps`` and ``b_steps`` (E,), the episodes' lengths, the rates are compared instead:
+    sum_i a[i] / sum_i a_steps[i] against the same for b (damage per step on its feet), so a run
+    is not credited for falling sooner and leaving less time to be hit.
     """
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
         raise ReportError(f"need two equal-length per-episode series, got shapes {a.shape} and {b.shape}")
     idx = np.random.default_rng(seed).integers(0, len(a), size=(resamples, len(a)))
-    return float((a[idx].mean(1) < b[idx].mean(1)).mean())
+    if (a_steps is None) != (b_steps is None):
+        raise ReportError("rates need both series' episode lengths")
+    if a_steps is None:
+        return float((a[idx].mean(1) < b[idx].mean(1)).mean())
+    a_steps, b_steps = np.asarray(a_steps, dtype=float), np.asarray(b_steps, dtype=float)
+    if a_steps.shape != a.shape or b_steps.shape != a.shape or min(a_steps.min(), b_steps.min()) <= 0:
+        raise ReportError(f"need positive episode lengths of shape {a.shape}")
+    return float((a[idx].sum(1) / a_steps[idx].sum(1) < b[idx].sum(1) / b_steps[idx].sum(1)).mean())
 
 
 def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
