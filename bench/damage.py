@@ -136,27 +136,33 @@ def direction(results: list[RunResult], per_minute: bool = False) -> list[tuple[
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
 
-    def series(r: RunResult, key: str) -> tuple[np.ndarray, np.ndarray | None, list[float]]:
-        sums = np.asarray(getattr(r, f"{key}_per_episode"))
-        if not per_minute:
-            return sums, None, getattr(r, key)
-        steps = np.asarray(r.steps_per_episode)
-        return sums, steps, (sums.sum(0) / steps.sum() * POLICY_HZ * 60).tolist()
+    def steps(r: RunResult) -> np.ndarray | None:
+        return np.asarray(r.steps_per_episode) if per_minute else None
 
-    (low_r, low_s, low_v), (base_r, base_s, base_rv) = series(low, "received"), series(base, "received")
-    (base_d, _, base_dv), (high_d, high_s, high_v) = series(base, "dealt"), series(high, "dealt")
+    def shown(r: RunResult, key: str) -> list[float]:
+        """The figure printed: the mean per episode, or the rate in N per minute on their feet."""
+        if not per_minute:
+            return getattr(r, key)
+        return (np.sum(getattr(r, f"{key}_per_episode"), axis=0) / np.sum(r.steps_per_episode) * POLICY_HZ * 60).tolist()
+
+    low_received, base_received = np.asarray(low.received_per_episode), np.asarray(base.received_per_episode)
+    base_dealt, high_dealt = np.asarray(base.dealt_per_episode), np.asarray(high.dealt_per_episode)
+    low_v, base_rv, base_dv, high_v = shown(low, "received"), shown(base, "received"), shown(base, "dealt"), shown(high, "dealt")
     unit = " N/min" if per_minute else ""
     checks = []
     for f in range(2):
-        steps = {} if not per_minute else {"a_steps": low_s, "b_steps": base_s}
-        p = paired_bootstrap_below(low_r[:, f], base_r[:, f], **steps)
+        p = paired_bootstrap_below(low_received[:, f], base_received[:, f], a_steps=steps(low), b_steps=steps(base))
         checks.append((f"fighter {f}: damage-min received {low_v[f]:.1f} < imitation {base_rv[f]:.1f}{unit}",
                        low_v[f] < base_rv[f], p))
-        steps = {} if not per_minute else {"a_steps": base_s, "b_steps": high_s}
-        p = paired_bootstrap_below(base_d[:, f], high_d[:, f], **steps)
+        p = paired_bootstrap_below(base_dealt[:, f], high_dealt[:, f], a_steps=steps(base), b_steps=steps(high))
         checks.append((f"fighter {f}: damage-max dealt {high_v[f]:.1f} > imitation {base_dv[f]:.1f}{unit}",
                        high_v[f] > base_dv[f], p))
     return checks
+
+
+def print_checks(checks: list[tuple[str, bool, float]]) -> None:
+    for text, ok, p in checks:
+        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
 
 
 def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
@@ -225,13 +231,11 @@ def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int,
     rates = direction(results, per_minute=True)
     print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
           "sooner has less time to be hit):")
-    for text, ok, p in rates:
-        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
+    print_checks(rates)
     print(f"  {sum(ok for _, ok, _ in rates)}/4 hold, {sum(p >= 0.95 for _, _, p in rates)}/4 with P >= 0.95")
     print("per episode (the paper's measure):")
     checks = direction(results)
-    for text, ok, p in checks:
-        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
+    print_checks(checks)
     held = sum(ok for _, ok, _ in checks)
     sure = sum(p >= 0.95 for _, _, p in checks)
     print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "

@@ -68,13 +68,10 @@ class RunResult:
     #: steps and its minimum (closest approach), both then averaged over the episodes
     distance_m: float
     closest_m: float
-    #: steps per episode until it ended (at the first fall, or at ``length``), averaged over the
-    #: episodes: the sums are per episode, so a run that falls sooner has less time to be hit
-    bout_steps: float
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
-    #: (episodes,): each episode's length in steps, the denominators of per-minute rates
+    #: (episodes,): each episode's length in steps, until its end (the first fall, or ``length``)
     steps_per_episode: list[float]
     #: where the episodes started: "random placements" or the interaction dataset's path
     starts: str = RANDOM_STARTS
@@ -83,7 +80,13 @@ class RunResult:
     iteration: int = 0
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        return {**{k: v for k, v in asdict(self).items() if v is not None}, "bout_steps": self.bout_steps}
+
+    @property
+    def bout_steps(self) -> float:
+        """The episodes' mean length in steps: the sums are per episode, so a run that falls
+        sooner has less time to be hit."""
+        return float(np.mean(self.steps_per_episode))
 
     @property
     def hands_share(self) -> list[float]:
@@ -200,7 +203,6 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
-            bout_steps=float(sums["steps"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
             steps_per_episode=sums["steps"].tolist(),
             starts=RANDOM_STARTS if starts is None else starts.source,
