@@ -41,6 +41,11 @@ interaction dataset the runs trained on (mid-bout, as recorded) rather than from
 placements 1-3 m apart and randomly turned, from which imitation-only fighters rarely touch:
 damage-min can only be below an imitation baseline that gets hit.
 
+``--on-fall restart`` evaluates episodes that all last ``--length`` steps: a fall restarts the
+scene from a fresh start (as in training) instead of ending the episode. The paper's "episodes of
+length 1200 each" may mean either; the per-minute lines are then the per-episode ones, and are
+not printed.
+
 ``--interaction-statistics demonstrations`` switches all three continuations' interaction
 discriminators to the interaction data's own input statistics at their first iteration
 (``[disc] interaction_statistics``; the twin included, so the three still differ only in their
@@ -67,7 +72,8 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.eval.reports import RANDOM_STARTS, RunResult, Starts, evaluate_runs, paired_bootstrap_below, write_damage_report
+from maaip.eval.reports import (ON_FALL, RANDOM_STARTS, RunResult, Starts, evaluate_runs, paired_bootstrap_below,
+                                 write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
@@ -103,7 +109,7 @@ def progress_printer(label: str, every: int):
 def print_table(results: list[RunResult]) -> None:
     r0 = results[0]
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
-          f"from {r0.starts} (mean ± std; an episode ends at the first fall)")
+          f"from {r0.starts} (mean ± std; {r0.episode_rule})")
     header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
         + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}{'apart m':>12}{'steps':>7}"
     print(header)
@@ -114,8 +120,8 @@ def print_table(results: list[RunResult]) -> None:
               f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]:<4}{r.distance_m:>6.2f}/{r.closest_m:.2f}"
               f"{r.bout_steps:>7.0f}")
     print("(hands: share of the damage dealt that the hands dealt; hit: episodes in which the fighter "
-          "received any damage; apart: the fighters' distance, per episode its mean/its minimum, averaged; "
-          "steps: the episodes' mean length, shorter where a fighter fell)")
+          "received any damage; falls: how often the fighter fell; apart: the fighters' distance, per episode "
+          "its mean/its minimum, averaged; steps: the episodes' mean length, shorter where a fall ended one)")
 
 
 def training_starts(run: Path) -> Starts:
@@ -176,12 +182,13 @@ def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
 
 
 def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, seed: int, out: Path,
-                    starts: Starts | None = None) -> None:
+                    starts: Starts | None = None, on_fall: str = "end") -> None:
     """The four comparisons at each kept snapshot of the continuations' course."""
     rows = []
     start = load_toml(runs[0] / "config.toml").schedule.control_start  # where the continuations began
     for snapshots in course_snapshots(runs, every):
-        results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed, starts=starts)
+        results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed, starts=starts,
+                                on_fall=on_fall)
         checks = direction(results)
         by = {r.control: r for r in results}
         rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
@@ -209,31 +216,34 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "course.json") as tmp:
         tmp.write_text(json.dumps({"every": every, "episodes": episodes, "length": length, "seed": seed,
+                                   "on_fall": on_fall,
                                    "starts": RANDOM_STARTS if starts is None else starts.source,
                                    "course": rows}, indent=1))
 
 
 def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int, out: Path,
-                        timings: dict[str, float], course: int = 0, starts: Starts | None = None) -> None:
+                        timings: dict[str, float], course: int = 0, starts: Starts | None = None,
+                        on_fall: str = "end") -> None:
     """Evaluate the three continuations on shared starts, write and print the table and the figure
     (after the course at every ``course``-th iteration's snapshot, when it is > 0)."""
     if course:
         t = time.perf_counter()
-        evaluate_course(runs, course, episodes, length, seed, out, starts)
+        evaluate_course(runs, course, episodes, length, seed, out, starts, on_fall)
         timings["course"] = time.perf_counter() - t
     t = time.perf_counter()
-    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, starts=starts)
+    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, starts=starts, on_fall=on_fall)
     timings["evaluation"] = time.perf_counter() - t
     print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
     files = write_damage_report(results, out)
     print_table(results)
     print("wrote " + ", ".join(str(p) for p in files.paths()))
-    rates = direction(results, per_minute=True)
-    print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
-          "sooner has less time to be hit):")
-    print_checks(rates)
-    print(f"  {sum(ok for _, ok, _ in rates)}/4 hold, {sum(p >= 0.95 for _, _, p in rates)}/4 with P >= 0.95")
-    print("per episode (the paper's measure):")
+    if on_fall == "end":  # where falls restart, every episode is as long, and rates say nothing more
+        rates = direction(results, per_minute=True)
+        print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
+              "sooner has less time to be hit):")
+        print_checks(rates)
+        print(f"  {sum(ok for _, ok, _ in rates)}/4 hold, {sum(p >= 0.95 for _, _, p in rates)}/4 with P >= 0.95")
+    print(f"per episode (the paper's measure; {results[0].episode_rule}):")
     checks = direction(results)
     print_checks(checks)
     held = sum(ok for _, ok, _ in checks)
@@ -290,6 +300,9 @@ def main() -> None:
     parser.add_argument("--reference-starts", action="store_true",
                         help="start the evaluation episodes from the interaction dataset's paired states (mid-bout, "
                              "as recorded) instead of random placements 1-3 m apart")
+    parser.add_argument("--on-fall", choices=ON_FALL, default="end",
+                        help="what a fall does to an evaluation episode: end it (as in training), or restart the "
+                             "scene so that every episode lasts --length steps")
     parser.add_argument("--evaluate-only", action="store_true",
                         help="train nothing: evaluate the continuations an earlier run left in --work")
     args = parser.parse_args()
@@ -307,7 +320,7 @@ def main() -> None:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
         starts = training_starts(runs[0]) if args.reference_starts else None
         evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {},
-                            args.course, starts)
+                            args.course, starts, args.on_fall)
         return
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -382,7 +395,7 @@ def main() -> None:
             runs.append(run)
         starts = training_starts(runs[0]) if args.reference_starts else None
         evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings,
-                            args.course, starts)
+                            args.course, starts, args.on_fall)
 
 
 if __name__ == "__main__":

@@ -403,13 +403,20 @@ StartsFrom = Annotated[Optional[str], typer.Option(
                           "mid-bout, as recorded) instead of random placements.")]
 
 
+#: `report damage` and `report heading`: what a fall does to an episode.
+OnFall = Annotated[str, typer.Option(
+    "--on-fall", help="end: a fall ends the episode (as in training); restart: the scene restarts from a "
+                      "fresh start and the episode goes on, so every episode lasts --length steps.")]
+
+
 def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
-              starts_from: Optional[str]) -> None:
+              starts_from: Optional[str], on_fall: str) -> None:
     from maaip.eval.reports import Starts, evaluate_runs, write_damage_report, write_heading_report
 
     try:
         starts = Starts.from_interaction(starts_from) if starts_from else None
-        results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts)
+        results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts,
+                                on_fall=on_fall)
         files = (write_heading_report if heading else write_damage_report)(results, out)
     except MaaipError as exc:
         fail(str(exc))
@@ -419,20 +426,21 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
     if heading:
         _print_results(results, [("heading_return", "return"), ("falls", "falls")],
                        f"Average normalised heading return ({episodes} episodes x {length} steps "
-                       f"from {results[0].starts})")
+                       f"from {results[0].starts}; {results[0].episode_rule})")
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
                                  ("episodes_hit", "hit"), ("falls", "falls")],
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps "
-                       f"from {results[0].starts})",
+                       f"from {results[0].starts}; {results[0].episode_rule})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
-                               "hit: episodes in which the fighter received any damage")
+                               "hit: episodes in which the fighter received any damage\n"
+                               "falls: how often the fighter fell (once per episode at most where a fall ends it)")
         for r in results:
             console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
                           f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
-                          "(`maaip report imitation` shows the punches they throw and land per minute)",
+                          "(`maaip report imitation` shows the punches they throw, and their gloves on target, per minute)",
                           highlight=False)
     console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
 
@@ -446,9 +454,10 @@ def report_damage(
     out: Annotated[str, typer.Option(help="Folder for damage.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,
+    on_fall: OnFall = "end",
 ) -> None:
     """Damage received and dealt per fighter (the paper's Table 1)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=False, starts_from=starts_from)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=False, starts_from=starts_from, on_fall=on_fall)
 
 
 @report_app.command("heading")
@@ -460,9 +469,10 @@ def report_heading(
     out: Annotated[str, typer.Option(help="Folder for heading.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,
+    on_fall: OnFall = "end",
 ) -> None:
     """Average normalised heading return per fighter (the paper's Table 2)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=True, starts_from=starts_from)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=True, starts_from=starts_from, on_fall=on_fall)
 
 
 @app.command()

@@ -202,3 +202,36 @@ def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     assert result.exit_code == 0, result.output
     assert "2 scenes x 40 steps" in result.stdout and "gloves on target / min" in result.stdout
     assert f"{report['interaction']['nearest_neighbour']['ratio']:.2f}" in result.stdout  # the same seeded scenes
+
+
+def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(runs, tmp_path) -> None:
+    from maaip.eval.reports import Starts, evaluate_runs
+
+    # Half the starts are the recorded bout, half both fighters lying 4 m apart: those fall as
+    # soon as falls count (after the 5 settling steps), whatever the policy does.
+    duo = Starts.from_interaction(runs["duo"])
+    lying = duo.qpos.copy()
+    lying[:, :, 0], lying[:, :, 1], lying[:, :, 2] = [-2.0, 2.0], 0.0, 0.2
+    lying[:, :, 3:7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]
+    starts = Starts(np.concatenate([duo.qpos, lying]), np.concatenate([duo.qvel, np.zeros_like(duo.qvel)]), "mixed")
+    (ended,) = evaluate_runs([runs["none"]], episodes=8, length=40, seed=2, starts=starts)
+    (restarted,) = evaluate_runs([runs["none"]], episodes=8, length=40, seed=2, starts=starts, on_fall="restart")
+    assert (ended.on_fall, restarted.on_fall) == ("end", "restart")
+    steps = np.array(ended.steps_per_episode)
+    fell = steps < 40
+    assert np.any(steps == 6)  # some started lying down
+    assert max(ended.falls) <= 8  # where a fall ends the episode, once per episode at most
+    assert restarted.steps_per_episode == [40.0] * 8 and restarted.bout_steps == 40.0
+    assert sum(restarted.falls) > sum(ended.falls)  # restarted lying, they fell again
+    # Up to its first fall an episode is the same bout either way; only the restarted one goes on.
+    ended_received, restarted_received = np.array(ended.received_per_episode), np.array(restarted.received_per_episode)
+    np.testing.assert_array_equal(restarted_received[~fell], ended_received[~fell])
+    assert np.all(restarted_received >= ended_received)
+
+    args = ["report", "damage", str(runs["none"]), "--episodes", "2", "--length", "8", "--out", str(tmp_path)]
+    result = runner.invoke(app, [*args, "--on-fall", "restart"])
+    assert result.exit_code == 0, result.output
+    assert "a fall restarts the scene, every episode lasts 8 steps" in (tmp_path / "damage.md").read_text()
+    bad = runner.invoke(app, [*args, "--on-fall", "sideways"])
+    assert bad.exit_code == 2 and "sideways" in bad.output and "Traceback" not in bad.output
+    assert len(bad.output.strip().splitlines()) == 1

@@ -6,16 +6,20 @@ orientations, drawn from ``seed``); with :class:`Starts` from an interaction dat
 its paired states instead (both fighters' poses and velocities at seeded frames of the
 recorded sparring), i.e. the fighters start mid-bout, as in the data.
 
-Damage: ``episodes`` scenes run for up to ``length`` policy steps; an episode ends at the
-first fall of either fighter (as in training). Per fighter, the cumulative contact normal
-force received on head, torso and pelvis (N) over the episode, and the same dealt to the
-opponent, averaged over episodes (std as spread), and the number of episodes in which each
-fighter was hit at all. These sums are heavy-tailed (a clinch or a fall onto the opponent
-adds thousands of newtons in one episode), so comparisons between runs are best read with
-:func:`paired_bootstrap_below` on the per-episode sums. Beside them, how far apart the
-fighters stayed (horizontal pelvis distance: its mean over each episode's steps and its
-minimum, each averaged over the episodes), since fighters that never close in cannot be hit,
-and how long the episodes lasted (a run that falls sooner has less time to be hit).
+Damage: ``episodes`` scenes run for up to ``length`` policy steps. By default an episode
+ends at the first fall of either fighter (as in training); with ``on_fall="restart"`` a fall
+(or a blow-up) restarts the scene from a fresh start, drawn as training draws them, and the
+episode goes on, so that every episode lasts ``length`` steps (the paper's "episodes of
+length 1200 each" read literally; the episodes are then paired across runs by their first
+start only). Per fighter, the cumulative contact normal force received on head, torso and
+pelvis (N) over the episode, and the same dealt to the opponent, averaged over episodes (std
+as spread), and the number of episodes in which each fighter was hit at all. These sums are
+heavy-tailed (a clinch or a fall onto the opponent adds thousands of newtons in one
+episode), so comparisons between runs are best read with :func:`paired_bootstrap_below` on
+the per-episode sums. Beside them, how far apart the fighters stayed (horizontal pelvis
+distance: its mean over each episode's steps and its minimum, each averaged over the
+episodes), since fighters that never close in cannot be hit, and how long the episodes
+lasted (a run that falls sooner has less time to be hit).
 
 Heading: each fighter gets a target direction, redrawn as in training; its normalised
 task return is the mean per-step heading reward (:func:`maaip.rl.rewards.heading_reward`,
@@ -45,6 +49,9 @@ class ReportError(MaaipError):
 
 #: RunResult.starts of episodes from the environment's random placements.
 RANDOM_STARTS = "random placements"
+#: What a fall does to a damage or heading episode: "end" it (as in training), or "restart" the
+#: scene from a fresh start and go on to the episode's full length.
+ON_FALL = ("end", "restart")
 
 
 @dataclass
@@ -61,6 +68,7 @@ class RunResult:
     dealt_std: list[float]
     #: the part of ``dealt`` that each fighter's hands applied (punches, not body contact)
     dealt_by_hands: list[float]
+    #: falls of each fighter over all episodes (at most one per episode where a fall ends it)
     falls: list[int]
     #: episodes in which each fighter received any damage
     episodes_hit: list[int]
@@ -71,10 +79,13 @@ class RunResult:
     #: per episode and fighter, (episodes, 2): the sums behind the means
     received_per_episode: list[list[float]]
     dealt_per_episode: list[list[float]]
-    #: (episodes,): each episode's length in steps, until its end (the first fall, or ``length``)
+    #: (episodes,): each episode's length in steps, until its end (the first fall, or ``length``;
+    #: always ``length`` where falls restart the scene)
     steps_per_episode: list[float]
     #: where the episodes started: "random placements" or the interaction dataset's path
     starts: str = RANDOM_STARTS
+    #: what a fall did: "end" the episode or "restart" the scene (one of ON_FALL)
+    on_fall: str = "end"
     heading_return: list[float] | None = None
     heading_return_std: list[float] | None = None
     iteration: int = 0
@@ -87,6 +98,13 @@ class RunResult:
         """The episodes' mean length in steps: the sums are per episode, so a run that falls
         sooner has less time to be hit."""
         return float(np.mean(self.steps_per_episode))
+
+    @property
+    def episode_rule(self) -> str:
+        """How the episodes ended, in words for table titles."""
+        if self.on_fall == "restart":
+            return f"a fall restarts the scene, every episode lasts {self.length} steps"
+        return "an episode ends at the first fall"
 
     @property
     def hands_share(self) -> list[float]:
@@ -136,8 +154,9 @@ def _load(run: str | Path) -> TrainedPolicy:
 
 
 def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool,
-              starts: Starts | None) -> dict[str, np.ndarray]:
-    """Run one episode per scene; sums per scene and fighter until its first end."""
+              starts: Starts | None, on_fall: str) -> dict[str, np.ndarray]:
+    """Run one episode per scene; sums per scene and fighter until its end (its first fall,
+    or ``length`` steps where falls restart it)."""
     if policy.heading and not heading:
         raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
     env = evaluation_env(episodes, length, seed, starts)
@@ -149,7 +168,7 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
     live = np.ones(n, dtype=bool)
     sums = {k: np.zeros((n, f)) for k in ("received", "dealt", "dealt_by_hands", "heading")}
     steps = np.zeros(n)
-    fell = np.zeros((n, f), dtype=bool)
+    falls = np.zeros((n, f), dtype=np.int64)
     distance = np.zeros(n)
     closest = np.full(n, np.inf)
     for _ in range(length):
@@ -173,39 +192,43 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
             sums["heading"] += weight * r
             targets.step(result.done)
         steps += live
-        fell |= result.fallen & live[:, None]
-        live &= ~result.done
+        falls += result.fallen & live[:, None]
+        if on_fall == "end":  # else the environment has restarted the scene, and it goes on
+            live &= ~result.done
         if not live.any():
             break
     sums["steps"] = steps
-    sums["fell"] = fell
+    sums["falls"] = falls
     sums["distance"] = distance / np.maximum(steps, 1)
     sums["closest"] = closest
     return sums
 
 
 def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200, seed: int = 0,
-                  heading: bool = False, starts: Starts | None = None) -> list[RunResult]:
+                  heading: bool = False, starts: Starts | None = None, on_fall: str = "end") -> list[RunResult]:
     """Evaluate each run on the same seeded starts (random placements, or ``starts``);
-    ``heading`` also scores the heading task."""
+    ``heading`` also scores the heading task; ``on_fall`` (one of ON_FALL) says whether a
+    fall ends the episode or restarts the scene."""
     if episodes < 1 or length < 1:
         raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
+    if on_fall not in ON_FALL:
+        raise ReportError(f"a fall can {' or '.join(ON_FALL)} an episode, got {on_fall!r}")
     results = []
     for run in runs:
         policy = _load(run)
-        sums = _episodes(policy, episodes, length, seed, heading, starts)
+        sums = _episodes(policy, episodes, length, seed, heading, starts, on_fall)
         received, dealt = sums["received"], sums["dealt"]
         result = RunResult(
             run=str(run), control=policy.config.reward.control, episodes=episodes, length=length,
             received=received.mean(0).tolist(), received_std=received.std(0).tolist(),
             dealt=dealt.mean(0).tolist(), dealt_std=dealt.std(0).tolist(),
             dealt_by_hands=sums["dealt_by_hands"].mean(0).tolist(),
-            falls=sums["fell"].sum(0).astype(int).tolist(), iteration=policy.iteration,
+            falls=sums["falls"].sum(0).astype(int).tolist(), iteration=policy.iteration,
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
             steps_per_episode=sums["steps"].tolist(),
-            starts=RANDOM_STARTS if starts is None else starts.source,
+            starts=RANDOM_STARTS if starts is None else starts.source, on_fall=on_fall,
         )
         if heading:
             normalised = sums["heading"] / np.maximum(sums["steps"], 1)[:, None]
@@ -248,18 +271,20 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
              "falls": [float(x) for x in r.falls],
              "episodes_hit": [float(x) for x in r.episodes_hit], "distance_m": r.distance_m,
              "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
-    return write_table(rows, out_dir, "damage", f"Mean damage received (N), {results[0].episodes} episodes x "
-                       f"{results[0].length} steps from {results[0].starts}", chart="received", error="received_std", label="control",
-                       ylabel="damage received (N)")
+    r0 = results[0]
+    return write_table(rows, out_dir, "damage", f"Mean damage received (N), {r0.episodes} episodes x {r0.length} "
+                       f"steps from {r0.starts} ({r0.episode_rule})", chart="received", error="received_std",
+                       label="control", ylabel="damage received (N)")
 
 
 def write_heading_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "heading_return": r.heading_return or [],
              "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls]}
             for r in results]
-    return write_table(rows, out_dir, "heading", f"Average normalised heading return, {results[0].episodes} "
-                       f"episodes x {results[0].length} steps from {results[0].starts}", chart="heading_return", error="heading_return_std",
-                       label="control", ylabel="normalised return")
+    r0 = results[0]
+    return write_table(rows, out_dir, "heading", f"Average normalised heading return, {r0.episodes} episodes x "
+                       f"{r0.length} steps from {r0.starts} ({r0.episode_rule})", chart="heading_return",
+                       error="heading_return_std", label="control", ylabel="normalised return")
 
 
 def policy_actor(policy: TrainedPolicy) -> Callable[[np.ndarray], np.ndarray]:
