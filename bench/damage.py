@@ -52,6 +52,12 @@ discriminators to the interaction data's own input statistics at their first ite
 rewards): under them the opponent's distance counts in the data's spread, and continued
 imitation runs kept the data's range where the mixture's drifted apart.
 
+``--episode-steps S`` trains the continuations on episodes of up to S steps (the checkpoint's
+limit otherwise: the ``cpu`` preset's 300, where the evaluation runs 1200). ``--from-continuations
+DIR`` trains no new continuations of an imitation run: it goes on with the three that an earlier
+bench run left in DIR, each with its own reward, for ``--extra`` iterations into ``--work``
+(e.g. with ``--episode-steps 1200``), and evaluates those.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -288,6 +294,11 @@ def main() -> None:
     parser.add_argument("--interaction-statistics", choices=("mixture", "demonstrations"), default=None,
                         help="the interaction discriminators' input statistics in all three continuations, "
                              "switched at their first iteration (default: the imitation run's)")
+    parser.add_argument("--episode-steps", type=int, default=None, metavar="S",
+                        help="the continuations' training episodes last up to S steps (default: the checkpoint's)")
+    parser.add_argument("--from-continuations", type=Path, default=None, metavar="DIR",
+                        help="go on with the three continuations in DIR (each with its own reward) instead of "
+                             "continuing an imitation run")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -320,6 +331,25 @@ def main() -> None:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
         starts = training_starts(runs[0]) if args.reference_starts else None
         evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {},
+                            args.course, starts, args.on_fall)
+        return
+    if args.from_continuations is not None:
+        if args.work is None:
+            parser.error("--from-continuations needs --work, a new folder for the continued runs")
+        timings, runs = {}, []
+        for control in CONTROLS:
+            t = time.perf_counter()
+            run = args.work / f"cont-{control}"
+            # Ramp 0: the control reward is already at full weight in the source.
+            trainer = build_continuation(args.from_continuations / f"cont-{control}", run, control, args.extra,
+                                         control_ramp=0, keep_every=args.course or None,
+                                         episode_steps=args.episode_steps,
+                                         progress=progress_printer(control, args.print_every))
+            trainer.train()
+            timings[control] = time.perf_counter() - t
+            runs.append(run)
+        starts = training_starts(runs[0]) if args.reference_starts else None
+        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", timings,
                             args.course, starts, args.on_fall)
         return
 
@@ -388,7 +418,8 @@ def main() -> None:
             trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp,
                                          reward_options=options_of.get(control),
                                          keep_every=args.course or None,
-                                         interaction_statistics=args.interaction_statistics, demos=demos,
+                                         interaction_statistics=args.interaction_statistics,
+                                         episode_steps=args.episode_steps, demos=demos,
                                          progress=progress_printer(control, args.print_every))
             trainer.train()
             timings[control] = time.perf_counter() - t

@@ -91,6 +91,19 @@ def test_continuation_switches_the_interaction_statistics_to_the_data_at_its_fir
     assert resolve_resume(tmp_path / "data")[0].disc.interaction_statistics_from == 2
 
 
+def test_continuation_can_train_on_longer_episodes(source, tmp_path: Path) -> None:
+    base = cpu_preset()
+    config = continuation_config(base, 120, "damage-min", 30, episode_steps=1200)
+    assert config.run == replace(base.run, iterations=150, max_episode_steps=1200)  # nothing else of [run]
+    with pytest.raises(ConfigError, match="max_episode_steps"):
+        continuation_config(base, 120, "none", 30, episode_steps=0)
+    src, demos = source
+    trainer = build_continuation(src, tmp_path / "long", "none", 1, episode_steps=7, demos=demos)
+    assert trainer.env.config.max_steps == 7  # the scenes' time limit, not only the saved config
+    trainer.train()
+    assert resolve_resume(tmp_path / "long")[0].run.max_episode_steps == 7
+
+
 def test_imitation_continuation_equals_resuming_the_source(source, tmp_path: Path) -> None:
     src, demos = source
     copy = tmp_path / "copy"

@@ -174,6 +174,8 @@ class TrainConfig:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
         if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
             raise ConfigError("run.n_envs and run.horizon must be >= 1 and run.iterations >= 0")
+        if self.run.max_episode_steps < 1:
+            raise ConfigError(f"run.max_episode_steps must be >= 1, got {self.run.max_episode_steps}")
         if min(self.run.torch_threads, self.run.physics_threads, self.run.update_threads) < 0:
             raise ConfigError("run.torch_threads, run.physics_threads and run.update_threads must be >= 0")
         if self.run.checkpoint_every < 1 or self.run.keep_checkpoints < 0:

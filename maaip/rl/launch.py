@@ -103,7 +103,8 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
 
 def continuation_config(config: TrainConfig, iteration: int, control: str, extra_iterations: int,
                         control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
-                        keep_every: int | None = None, interaction_statistics: str | None = None) -> TrainConfig:
+                        keep_every: int | None = None, interaction_statistics: str | None = None,
+                        episode_steps: int | None = None) -> TrainConfig:
     """``config`` with ``reward.control`` replaced, the control reward switched on at ``iteration``
     (the checkpoint's) with a linear ramp of ``control_ramp`` iterations (default: the config's
     ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``;
@@ -111,9 +112,11 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     sets ``run.keep_every`` (snapshots kept for the run's course). ``interaction_statistics``
     ("mixture" or "demonstrations") sets ``disc.interaction_statistics``; "demonstrations"
     holds from ``iteration`` on, so the switch comes at the continuation's first iteration.
+    ``episode_steps`` sets ``run.max_episode_steps`` (e.g. the evaluation's 1200, where the
+    checkpoint trained on 300-step episodes).
 
-    Only the reward, the schedule, the interaction discriminators' input statistics and which
-    snapshots are kept change, so the checkpoint's networks, normalisers, discriminators and
+    Only the reward, the schedule, the interaction discriminators' input statistics, the
+    episodes' length limit and which snapshots are kept change, so the checkpoint's networks, normalisers, discriminators and
     optimisers fit the new run unchanged; the heading task is refused (it adds two policy and
     value inputs).
     """
@@ -127,6 +130,8 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     run = replace(config.run, iterations=iteration + extra_iterations)
     if keep_every is not None:
         run = replace(run, keep_every=keep_every)
+    if episode_steps is not None:
+        run = replace(run, max_episode_steps=episode_steps)
     disc = config.disc
     if interaction_statistics is not None:
         disc = replace(disc, interaction_statistics=interaction_statistics,
@@ -143,7 +148,7 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
 def build_continuation(source: Path | str, out: Path | str, control: str, extra_iterations: int, *,
                        control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
                        keep_every: int | None = None, interaction_statistics: str | None = None,
-                       demos: Demonstrations | None = None,
+                       episode_steps: int | None = None, demos: Demonstrations | None = None,
                        progress: Callable[[dict], None] | None = None) -> Trainer:
     """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
 
@@ -162,7 +167,7 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
     if (checkpoint_dir(out) / "last.pt").exists():
         raise TrainError(f"{out}: already holds a run; pick another folder")
     config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp,
-                                 reward_options, keep_every, interaction_statistics)
+                                 reward_options, keep_every, interaction_statistics, episode_steps)
     if demos is None:
         sources = state.get("sources") or {}
         if not sources.get("single") or not sources.get("interaction"):
