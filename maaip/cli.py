@@ -423,24 +423,25 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
     if as_json:
         typer.echo(json.dumps({"runs": [r.to_dict() for r in results]}))
         return
+    falls = "falls: how often the fighter fell " + (
+        "(each restarts the scene)" if on_fall == "restart" else "(a fall ends the episode)")
     if heading:
         _print_results(results, [("heading_return", "return"), ("falls", "falls")],
                        f"Average normalised heading return ({episodes} episodes x {length} steps "
-                       f"from {results[0].starts}; {results[0].episode_rule})")
+                       f"from {results[0].starts})", caption=falls)
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
                                  ("episodes_hit", "hit"), ("falls", "falls")],
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps "
-                       f"from {results[0].starts}; {results[0].episode_rule})",
+                       f"from {results[0].starts})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
-                               "hit: episodes in which the fighter received any damage\n"
-                               "falls: how often the fighter fell (once per episode at most where a fall ends it)")
+                               "hit: episodes in which the fighter received any damage\n" + falls)
         for r in results:
             console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
                           f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
-                          "(`maaip report imitation` shows the punches they throw, and their gloves on target, per minute)",
+                          "(`maaip report imitation` shows punches thrown and gloves on target per minute)",
                           highlight=False)
     console.print("wrote " + ", ".join(str(p) for p in files.paths()), highlight=False, soft_wrap=True)
 

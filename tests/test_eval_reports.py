@@ -232,6 +232,7 @@ def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(run
     result = runner.invoke(app, [*args, "--on-fall", "restart"])
     assert result.exit_code == 0, result.output
     assert "a fall restarts the scene, every episode lasts 8 steps" in (tmp_path / "damage.md").read_text()
+    assert "how often the fighter fell (each restarts the scene)" in " ".join(result.output.split())
     bad = runner.invoke(app, [*args, "--on-fall", "sideways"])
     assert bad.exit_code == 2 and "sideways" in bad.output and "Traceback" not in bad.output
     assert len(bad.output.strip().splitlines()) == 1
