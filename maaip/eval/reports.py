@@ -212,7 +212,8 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
     if episodes < 1 or length < 1:
         raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
     if on_fall not in ON_FALL:
-        raise ReportError(f"a fall can {' or '.join(ON_FALL)} an episode, got {on_fall!r}")
+        raise ReportError(f"on_fall (--on-fall: what a fall does to an episode) must be one of "
+                          f"{', '.join(ON_FALL)}, got {on_fall!r}")
     results = []
     for run in runs:
         policy = _load(run)
