@@ -73,6 +73,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -227,11 +228,27 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
                                    "course": rows}, indent=1))
 
 
-def evaluate_and_report(runs: list[Path], episodes: int, length: int, seed: int, out: Path,
-                        timings: dict[str, float], course: int = 0, starts: Starts | None = None,
-                        on_fall: str = "end") -> None:
-    """Evaluate the three continuations on shared starts, write and print the table and the figure
-    (after the course at every ``course``-th iteration's snapshot, when it is > 0)."""
+def train_continuations(work: Path, timings: dict[str, float],
+                        build: Callable[[str, Path], Trainer]) -> list[Path]:
+    """Train ``build(control, work / "cont-<control>")`` for each control in turn (one process at
+    a time); their wall times go into ``timings``."""
+    runs = []
+    for control in CONTROLS:
+        t = time.perf_counter()
+        run = work / f"cont-{control}"
+        build(control, run).train()
+        timings[control] = time.perf_counter() - t
+        runs.append(run)
+    return runs
+
+
+def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, timings: dict[str, float]) -> None:
+    """Evaluate the three continuations on shared starts (``args``' episodes, length, seed, starts and
+    fall rule), write the table to ``args.out`` (default ``work/reports``), print it and the figure
+    (after the course at every ``args.course``-th iteration's snapshot, when it is > 0)."""
+    episodes, length, seed, course, on_fall = args.episodes, args.length, args.seed, args.course, args.on_fall
+    out = args.out or work / "reports"
+    starts = training_starts(runs[0]) if args.reference_starts else None
     if course:
         t = time.perf_counter()
         evaluate_course(runs, course, episodes, length, seed, out, starts, on_fall)
@@ -329,28 +346,18 @@ def main() -> None:
         missing = [str(r) for r in runs if not r.is_dir()]
         if missing:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
-        starts = training_starts(runs[0]) if args.reference_starts else None
-        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", {},
-                            args.course, starts, args.on_fall)
+        evaluate_and_report(runs, args, args.work, {})
         return
     if args.from_continuations is not None:
         if args.work is None:
             parser.error("--from-continuations needs --work, a new folder for the continued runs")
-        timings, runs = {}, []
-        for control in CONTROLS:
-            t = time.perf_counter()
-            run = args.work / f"cont-{control}"
-            # Ramp 0: the control reward is already at full weight in the source.
-            trainer = build_continuation(args.from_continuations / f"cont-{control}", run, control, args.extra,
-                                         control_ramp=0, keep_every=args.course or None,
-                                         episode_steps=args.episode_steps,
-                                         progress=progress_printer(control, args.print_every))
-            trainer.train()
-            timings[control] = time.perf_counter() - t
-            runs.append(run)
-        starts = training_starts(runs[0]) if args.reference_starts else None
-        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or args.work / "reports", timings,
-                            args.course, starts, args.on_fall)
+        timings: dict[str, float] = {}
+        # Ramp 0: the control reward is already at full weight in the source.
+        runs = train_continuations(args.work, timings, lambda control, run: build_continuation(
+            args.from_continuations / f"cont-{control}", run, control, args.extra, control_ramp=0,
+            keep_every=args.course or None, episode_steps=args.episode_steps,
+            progress=progress_printer(control, args.print_every)))
+        evaluate_and_report(runs, args, args.work, timings)
         return
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -411,22 +418,11 @@ def main() -> None:
         if args.interaction_statistics is not None:
             print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "
                   "first iteration")
-        runs = []
-        for control in CONTROLS:
-            t = time.perf_counter()
-            run = work / f"cont-{control}"
-            trainer = build_continuation(imitation, run, control, args.extra, control_ramp=ramp,
-                                         reward_options=options_of.get(control),
-                                         keep_every=args.course or None,
-                                         interaction_statistics=args.interaction_statistics,
-                                         episode_steps=args.episode_steps, demos=demos,
-                                         progress=progress_printer(control, args.print_every))
-            trainer.train()
-            timings[control] = time.perf_counter() - t
-            runs.append(run)
-        starts = training_starts(runs[0]) if args.reference_starts else None
-        evaluate_and_report(runs, args.episodes, args.length, args.seed, args.out or work / "reports", timings,
-                            args.course, starts, args.on_fall)
+        runs = train_continuations(work, timings, lambda control, run: build_continuation(
+            imitation, run, control, args.extra, control_ramp=ramp, reward_options=options_of.get(control),
+            keep_every=args.course or None, interaction_statistics=args.interaction_statistics,
+            episode_steps=args.episode_steps, demos=demos, progress=progress_printer(control, args.print_every)))
+        evaluate_and_report(runs, args, work, timings)
 
 
 if __name__ == "__main__":

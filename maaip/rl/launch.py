@@ -116,9 +116,9 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     checkpoint trained on 300-step episodes).
 
     Only the reward, the schedule, the interaction discriminators' input statistics, the
-    episodes' length limit and which snapshots are kept change, so the checkpoint's networks, normalisers, discriminators and
-    optimisers fit the new run unchanged; the heading task is refused (it adds two policy and
-    value inputs).
+    episodes' length limit and which snapshots are kept change, so the checkpoint's networks,
+    normalisers, discriminators and optimisers fit the new run unchanged; the heading task is
+    refused (it adds two policy and value inputs).
     """
     if "heading" in (control, config.reward.control):
         raise TrainError("a continuation cannot switch to or from the heading task (it changes the network inputs)")
