@@ -29,7 +29,9 @@ and adds the control reward on top, instead of halving imitation for a reward th
 whenever nothing touches the fighter. The damage-max continuation takes the paper's reward
 unless ``--approach-weight A`` gives a share A of it to closing in on the opponent
 (``maaip.rl.rewards``; not in the paper: at this scale the paper's reward alone did not make
-the fighters step in). The table's ``hands``
+the fighters step in), and damage-min's unless ``--keep-away-weight B`` gives a share B of it
+to keeping the opponent beyond ``keep_away_reach`` (not in the paper either: the paper's reward
+is 1 whenever nothing touches the fighter, so it says nothing until a blow lands). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
 
 ``--course K`` keeps every K-th iteration's snapshot of the continuations and, before the
@@ -56,7 +58,8 @@ imitation runs kept the data's range where the mixture's drifted apart.
 limit otherwise: the ``cpu`` preset's 300, where the evaluation runs 1200). ``--from-continuations
 DIR`` trains no new continuations of an imitation run: it goes on with the three that an earlier
 bench run left in DIR, each with its own reward, for ``--extra`` iterations into ``--work``
-(e.g. with ``--episode-steps 1200``), and evaluates those.
+(e.g. with ``--episode-steps 1200``), and evaluates those (the reward options are refused there:
+the rewards are the source runs').
 
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
@@ -305,6 +308,9 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=None, help="override the preset's environment count")
     parser.add_argument("--approach-weight", type=float, default=0.0,
                         help="share of the damage-max reward that pays for closing in (0: the paper's reward)")
+    parser.add_argument("--keep-away-weight", type=float, default=0.0,
+                        help="share of the damage-min reward that pays for keeping the opponent out of reach "
+                             "(0: the paper's reward)")
     parser.add_argument("--damage-min-weights", type=weights, default=None, metavar="M,I,C",
                         help="damage-min's reward weights w_M,w_I,w_C (default: the paper's 0.1,0.4,0.5, which halve "
                              "the imitation weights of the imitation run's 0.2,0.8)")
@@ -351,6 +357,16 @@ def main() -> None:
     if args.from_continuations is not None:
         if args.work is None:
             parser.error("--from-continuations needs --work, a new folder for the continued runs")
+        reward_flags = {"--approach-weight": args.approach_weight != 0.0,
+                        "--keep-away-weight": args.keep_away_weight != 0.0,
+                        "--damage-min-weights": args.damage_min_weights is not None,
+                        "--control-ramp": args.control_ramp is not None,
+                        "--interaction-statistics": args.interaction_statistics is not None,
+                        "--imitation-run": args.imitation_run is not None}
+        given = [flag for flag, set_ in reward_flags.items() if set_]
+        if given:
+            parser.error(f"--from-continuations keeps the rewards and statistics of the runs in "
+                         f"{args.from_continuations}; drop {', '.join(given)}")
         timings: dict[str, float] = {}
         # Ramp 0: the control reward is already at full weight in the source.
         runs = train_continuations(args.work, timings, lambda control, run: build_continuation(
@@ -407,13 +423,16 @@ def main() -> None:
             imitation = work / "imitation"
             Trainer(config, demos, imitation, progress=progress_printer("imitation", args.print_every)).train()
             timings["imitation"] = time.perf_counter() - t
-        options_of = {"none": None, "damage-max": {"approach_weight": args.approach_weight}}
+        options_of = {"none": None, "damage-max": {"approach_weight": args.approach_weight},
+                      "damage-min": {"keep_away_weight": args.keep_away_weight}}
         print("damage-max: " + (f"with approach weight {args.approach_weight}" if args.approach_weight
+                                else "the paper's reward"))
+        print("damage-min: " + (f"with keep-away weight {args.keep_away_weight}" if args.keep_away_weight
                                 else "the paper's reward"))
         if args.damage_min_weights is not None:
             w_motion, w_interaction, w_control = args.damage_min_weights
-            options_of["damage-min"] = {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
-                                        "w_control": w_control}
+            options_of["damage-min"] |= {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
+                                         "w_control": w_control}
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
         if args.interaction_statistics is not None:
             print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "

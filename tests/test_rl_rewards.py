@@ -16,7 +16,8 @@ from maaip.rl.networks import GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
 from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, approach_reward, damage_max_control,
-                              damage_max_reward, damage_min_reward, heading_in_local_frame, heading_reward, root_yaw)
+                              damage_max_reward, damage_min_control, damage_min_reward, heading_in_local_frame,
+                              heading_reward, keep_away_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule, ramp_factor
 
 
@@ -45,6 +46,29 @@ def test_damage_max_control_with_and_without_the_approach_term() -> None:
     mixed = replace(paper, approach_weight=0.5)
     expected = [0.5 * (1 - math.exp(-2)) + 0.5, 0.5 * math.exp(-4.0)]
     assert damage_max_control(mixed, dealt, next_obs)[0].tolist() == pytest.approx(expected)
+
+
+def test_keep_away_reward_falls_as_the_opponent_closes_in_and_is_1_beyond_reach() -> None:
+    opponent = np.array([[3.0, 0.0], [0.0, -1.0], [0.6, 0.0], [0.0, 0.0], [-0.3, 0.4]])
+    r = keep_away_reward(opponent, reach=1.0, error_scale=4.0)
+    # far; at reach exactly; 0.4 m inside; on top of it; 0.5 m away behind (the direction does not matter).
+    assert r.tolist() == pytest.approx([1.0, 1.0, math.exp(-4 * 0.16), math.exp(-4), math.exp(-4 * 0.25)])
+
+
+def test_damage_min_control_with_and_without_the_keep_away_term() -> None:
+    received = np.array([[0.0, 100.0]])
+    next_obs = np.zeros((1, 2, 274))
+    next_obs[..., OPPONENT_XY] = [[0.5, 0.0], [2.0, 0.0]]  # fighter 0 untouched but close, fighter 1 hit from afar
+    paper = RewardConfig(control="damage-min", damage_scale=0.01)
+    assert damage_min_control(paper, received, next_obs)[0].tolist() == pytest.approx([1.0, math.exp(-1)])
+    mixed = replace(paper, keep_away_weight=0.5)
+    expected = [0.5 + 0.5 * math.exp(-1.0), 0.5 * math.exp(-1) + 0.5]
+    assert damage_min_control(mixed, received, next_obs)[0].tolist() == pytest.approx(expected)
+    with pytest.raises(ConfigError, match="damage-min reward only"):
+        replace(cpu_preset(), reward=replace(paper, control="damage-max", keep_away_weight=0.5)).validate()
+    for bad in ({"keep_away_weight": 1.5}, {"keep_away_reach": 0.0}, {"keep_away_error_scale": float("nan")}):
+        with pytest.raises(ConfigError, match="keep_away"):
+            replace(cpu_preset(), reward=replace(paper, **bad)).validate()
 
 
 def test_heading_reward_and_frames() -> None:

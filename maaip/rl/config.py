@@ -111,6 +111,12 @@ class RewardConfig:
     approach_speed: float = 0.5
     approach_error_scale: float = 4.0
     approach_reach: float = 1.0
+    #: damage-min only, not in the paper: share b of a keep-away term, r^C = (1 - b) r_damage
+    #: + b r_keep, r_keep = exp(-keep_away_error_scale max(0, keep_away_reach - d)^2), d the
+    #: distance (m, root to root) to the opponent (rewards.py). 0 = off.
+    keep_away_weight: float = 0.0
+    keep_away_reach: float = 1.0
+    keep_away_error_scale: float = 4.0
     #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
     heading_speed: float = 1.0
     heading_error_scale: float = 0.25
@@ -196,6 +202,15 @@ class TrainConfig:
         if self.reward.approach_weight > 0 and self.reward.control != "damage-max":
             raise ConfigError(f"reward.approach_weight is part of the damage-max reward only (control is "
                               f"{self.reward.control!r}); set it to 0")
+        if not 0.0 <= self.reward.keep_away_weight <= 1.0:
+            raise ConfigError("reward.keep_away_weight must be in [0, 1]")
+        if self.reward.keep_away_weight > 0 and self.reward.control != "damage-min":
+            raise ConfigError(f"reward.keep_away_weight is part of the damage-min reward only (control is "
+                              f"{self.reward.control!r}); set it to 0")
+        for key in ("keep_away_reach", "keep_away_error_scale"):
+            value = getattr(self.reward, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"reward.{key} must be finite and > 0, got {value}")
         return self
 
     def weights(self) -> tuple[float, float, float]:

@@ -2,6 +2,10 @@
 
 damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the opponent
     applies to the fighter's head, torso and pelvis in this step.
+    Optional, not in the paper (``RewardConfig.keep_away_weight`` b > 0): a keep-away term,
+        r = (1 - b) r_damage + b r_keep,  r_keep = exp(-k max(0, R - |d|)^2),
+    d the opponent's root from the fighter's on the floor and R ``keep_away_reach``: the damage
+    reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands.
 damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
     Optional, not in the paper (``RewardConfig.approach_weight`` a > 0): an approach term,
         r = (1 - a) r_damage + a r_approach,  r_approach = exp(-k max(0, v* - d . v_xy)^2),
@@ -48,6 +52,27 @@ def approach_reward(opponent_xy: np.ndarray, root_vel_xy: np.ndarray, speed: flo
     towards = opponent_xy / np.maximum(distance, 1e-6)[..., None]
     err = np.maximum(speed - (towards * root_vel_xy).sum(-1), 0.0)
     return np.where(distance <= reach, 1.0, np.exp(-error_scale * err * err))
+
+
+def keep_away_reward(opponent_xy: np.ndarray, reach: float, error_scale: float) -> np.ndarray:
+    """Reward for keeping the opponent out of reach: opponent_xy (..., 2) its root in the
+    fighter's heading frame -> (...).
+
+    exp(-k max(0, R - |d|)^2): 1 at ``reach`` m (root to root) or further, falling as it closes in.
+    """
+    short = np.maximum(reach - np.linalg.norm(opponent_xy, axis=-1), 0.0)
+    return np.exp(-error_scale * short * short)
+
+
+def damage_min_control(reward: RewardConfig, received: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+    """The damage-min r^C of one step with ``reward``'s keep-away term: received (n, F) N,
+    next_obs (n, F, 274) the observations of the state reached -> (n, F)."""
+    r = damage_min_reward(received, reward.damage_scale)
+    b = reward.keep_away_weight
+    if b > 0:
+        keep = keep_away_reward(next_obs[..., OPPONENT_XY], reward.keep_away_reach, reward.keep_away_error_scale)
+        r = (1 - b) * r + b * keep
+    return r
 
 
 def damage_max_control(reward: RewardConfig, dealt: np.ndarray, next_obs: np.ndarray) -> np.ndarray:

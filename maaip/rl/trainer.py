@@ -40,7 +40,7 @@ from maaip.rl.mappo import MAPPO, PPOBatch, bootstrap_values, gae
 from maaip.rl.networks import CentralValue, GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control, damage_min_reward,
+from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control, damage_min_control,
                               heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule
 from maaip.threads import available_cores, torch_threads
@@ -206,7 +206,7 @@ class Trainer:
             buf["blowup"][t] = result.blowup
             buf["fallen"][t] = result.fallen
             if cfg.reward.control == "damage-min":
-                buf["control"][t] = damage_min_reward(result.damage.received, cfg.reward.damage_scale)
+                buf["control"][t] = damage_min_control(cfg.reward, result.damage.received, result.terminal_obs)
             elif cfg.reward.control == "damage-max":
                 buf["control"][t] = damage_max_control(cfg.reward, result.damage.dealt, result.terminal_obs)
             elif cfg.reward.control == "heading":
