@@ -436,9 +436,10 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                        f"from {results[0].starts})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
                                "hit: episodes in which the fighter received any damage\n" + falls)
-        for r in results:
-            console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
-                          f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
+    for r in results:  # the heading task should keep the interaction: how far apart they went shows it
+        console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
+                      f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
+    if not heading:
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "
                           "(`maaip report imitation` shows punches thrown and gloves on target per minute)",

@@ -154,6 +154,13 @@ def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
     assert heading_run["control"] == "heading" and plain_run["control"] == "none"
     for run in (heading_run, plain_run):
         assert all(0.0 <= v <= 1.0 for v in run["heading_return"])
+    # The table says how far apart the fighters went (the task should keep the interaction), as the CSV does.
+    table = runner.invoke(app, ["report", "heading", str(runs["heading"]), "--episodes", "2", "--length", "20",
+                                "--out", str(tmp_path)])
+    assert table.exit_code == 0, table.output
+    assert f"{heading_run['distance_m']:.2f} m apart on average" in table.output
+    header, row = (tmp_path / "heading.csv").read_text().splitlines()[:2]
+    assert "distance_m" in header and "closest_m" in header and "bout_steps" in header
     # A heading-conditioned policy cannot be scored on damage without its targets.
     bad = runner.invoke(app, ["report", "damage", str(runs["heading"]), "--episodes", "1", "--length", "5",
                               "--out", str(tmp_path)])

@@ -280,8 +280,8 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
 
 def write_heading_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "heading_return": r.heading_return or [],
-             "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls]}
-            for r in results]
+             "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls],
+             "distance_m": r.distance_m, "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
     r0 = results[0]
     return write_table(rows, out_dir, "heading", f"Average normalised heading return, {r0.episodes} episodes x "
                        f"{r0.length} steps from {r0.starts} ({r0.episode_rule})", chart="heading_return",
