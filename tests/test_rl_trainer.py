@@ -256,8 +256,9 @@ def test_interaction_statistics_switch_to_the_data_at_an_iteration_and_resume_ex
 
 
 def test_a_resumed_runs_csv_is_rewritten_under_todays_columns(tmp_path: Path) -> None:
-    """A run logged by code with fewer columns gets them by name, so appended rows line up."""
-    old_columns = [c for c in CSV_COLUMNS if c != "damage_dealt_by_hands"]
+    """A run logged by code with fewer columns gets them by name, so appended rows line up; a
+    column that today's code no longer writes keeps its values."""
+    old_columns = [c for c in CSV_COLUMNS if c != "damage_dealt_by_hands"] + ["retired_metric"]
     (tmp_path / "metrics.csv").write_text(",".join(old_columns) + "\n" + ",".join(map(str, range(len(old_columns)))) + "\n")
     logger = RunLogger(tmp_path)
     logger.log({"iteration": 7, "damage_dealt": 2.5, "damage_dealt_by_hands": 0.5, "fighter_distance": 1.25})
@@ -265,3 +266,10 @@ def test_a_resumed_runs_csv_is_rewritten_under_todays_columns(tmp_path: Path) ->
     old, new = read_metrics(tmp_path)
     assert all(old[c] == i for i, c in enumerate(old_columns)) and np.isnan(old["damage_dealt_by_hands"])
     assert (new["iteration"], new["damage_dealt"], new["damage_dealt_by_hands"], new["fighter_distance"]) == (7, 2.5, 0.5, 1.25)
+    assert np.isnan(new["retired_metric"])
+    header = (tmp_path / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert header == [*CSV_COLUMNS, "retired_metric"]
+    again = RunLogger(tmp_path)  # a second resume leaves the file as it is
+    again.log({"iteration": 8})
+    again.close()
+    assert [row["iteration"] for row in read_metrics(tmp_path)] == [0, 7, 8]

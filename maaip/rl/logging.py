@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from maaip.data.takes import atomic_path
+
 DISC_TERMS = ("loss", "acc_demo", "acc_agent", "logit_demo", "logit_agent", "grad_penalty", "reward")
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -32,6 +34,8 @@ class RunLogger:
         self.run_dir = Path(run_dir)
         self.csv_path = self.run_dir / "metrics.csv"
         self._writer = None
+        #: The CSV's header: today's columns, then any that a resumed run's older code wrote.
+        self.columns: tuple[str, ...] = CSV_COLUMNS
         if not enabled:
             return
         from torch.utils.tensorboard import SummaryWriter
@@ -46,16 +50,17 @@ class RunLogger:
 
     def _migrate_columns(self) -> None:
         """Rewrite a resumed run's CSV under today's columns (by name; columns it lacked stay
-        empty), so that rows appended now line up with the header."""
+        empty), so that rows appended now line up with the header. Columns that today's code no
+        longer writes are kept, after today's, and stay empty from here on."""
         with self.csv_path.open(newline="") as fh:
             reader = csv.DictReader(fh)
-            if tuple(reader.fieldnames or ()) == CSV_COLUMNS:
+            old = tuple(reader.fieldnames or ())
+            self.columns = CSV_COLUMNS + tuple(c for c in old if c not in CSV_COLUMNS)
+            if old == self.columns:
                 return
             rows = list(reader)
-        from maaip.data.takes import atomic_path
-
         with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+            writer = csv.DictWriter(fh, fieldnames=self.columns)
             writer.writeheader()
             writer.writerows(rows)
 
@@ -64,7 +69,7 @@ class RunLogger:
             return
         step = int(metrics["iteration"])
         with self.csv_path.open("a", newline="") as fh:
-            csv.writer(fh).writerow(["" if metrics.get(c) is None else f"{metrics[c]:.6g}" for c in CSV_COLUMNS])
+            csv.writer(fh).writerow(["" if metrics.get(c) is None else f"{metrics[c]:.6g}" for c in self.columns])
         for key, value in metrics.items():
             if key != "iteration" and value is not None:
                 self._writer.add_scalar(_tb_tag(key), value, step)
@@ -77,7 +82,7 @@ class RunLogger:
         with self.csv_path.open(newline="") as fh:
             rows = list(csv.reader(fh))
         kept = [rows[0]] + [r for r in rows[1:] if r and float(r[0]) <= iteration]
-        with self.csv_path.open("w", newline="") as fh:
+        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:  # a crash here keeps the old file
             csv.writer(fh).writerows(kept)
 
     def close(self) -> None:
