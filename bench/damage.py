@@ -22,6 +22,8 @@ episodes decided the comparisons. Before the figure, the same four comparisons p
 their feet (the sums over the summed episode lengths, bootstrapped alike): an episode ends at
 the first fall, so a run that falls less has more time to be hit. They are a reading aid, not
 the paper's measure, and the figure does not use them.
+Damage-min's lines also print the P that a run never hit would have had: against an imitation
+run hit in few of the episodes, no damage-min can be below it beyond chance.
 
 Damage-min takes the paper's weights (w_M 0.1, w_I 0.4, w_C 0.5) unless
 ``--damage-min-weights M,I,C`` sets them: ``0.2,0.8,0.5`` keeps the imitation run's weights
@@ -78,6 +80,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -144,11 +147,25 @@ def training_starts(run: Path) -> Starts:
     return Starts.from_interaction(interaction[0])
 
 
-def direction(results: list[RunResult], per_minute: bool = False) -> list[tuple[str, bool, float]]:
+class Check(NamedTuple):
+    """One of the paper's comparisons: what it says, whether it went the paper's way, its bootstrap P,
+    and for damage-min's the largest P that any run could have had against this imitation run."""
+
+    text: str
+    ok: bool
+    p: float
+    ceiling: float | None = None
+
+
+def direction(results: list[RunResult], per_minute: bool = False) -> list[Check]:
     """The paper's four comparisons (min received < imitation received, max dealt > imitation dealt),
     each with its paired-bootstrap probability over the shared episodes. ``per_minute`` compares
     the damage per minute on their feet instead of per episode (not the paper's measure: it does
-    not credit a run for falling sooner, which leaves less time to be hit)."""
+    not credit a run for falling sooner, which leaves less time to be hit).
+
+    Damage-min's P has a ceiling: a run that is never hit is below imitation in exactly the
+    resamples that draw one of the episodes in which imitation was hit, about 1 - (1 - k/E)^E
+    for k of E; it is computed with the same resamples (a damage-min that received nothing)."""
     by = {r.control: r for r in results}
     base, low, high = by["none"], by["damage-min"], by["damage-max"]
 
@@ -168,17 +185,20 @@ def direction(results: list[RunResult], per_minute: bool = False) -> list[tuple[
     checks = []
     for f in range(2):
         p = paired_bootstrap_below(low_received[:, f], base_received[:, f], a_steps=steps(low), b_steps=steps(base))
-        checks.append((f"fighter {f}: damage-min received {low_v[f]:.1f} < imitation {base_rv[f]:.1f}{unit}",
-                       low_v[f] < base_rv[f], p))
+        ceiling = paired_bootstrap_below(np.zeros(len(base_received)), base_received[:, f], a_steps=steps(low),
+                                         b_steps=steps(base))
+        checks.append(Check(f"fighter {f}: damage-min received {low_v[f]:.1f} < imitation {base_rv[f]:.1f}{unit}",
+                            low_v[f] < base_rv[f], p, ceiling))
         p = paired_bootstrap_below(base_dealt[:, f], high_dealt[:, f], a_steps=steps(base), b_steps=steps(high))
-        checks.append((f"fighter {f}: damage-max dealt {high_v[f]:.1f} > imitation {base_dv[f]:.1f}{unit}",
-                       high_v[f] > base_dv[f], p))
+        checks.append(Check(f"fighter {f}: damage-max dealt {high_v[f]:.1f} > imitation {base_dv[f]:.1f}{unit}",
+                            high_v[f] > base_dv[f], p))
     return checks
 
 
-def print_checks(checks: list[tuple[str, bool, float]]) -> None:
-    for text, ok, p in checks:
-        print(f"  {'yes' if ok else 'NO '}  {text}  (bootstrap P {p:.3f})")
+def print_checks(checks: list[Check]) -> None:
+    for c in checks:
+        ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
+        print(f"  {'yes' if c.ok else 'NO '}  {c.text}  (bootstrap P {c.p:.3f}{ceiling})")
 
 
 def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
@@ -202,8 +222,8 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
         checks = direction(results)
         by = {r.control: r for r in results}
         rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
-                     "held": sum(ok for _, ok, _ in checks), "sure": sum(p >= 0.95 for _, _, p in checks),
-                     "P": [round(p, 3) for _, _, p in checks],
+                     "held": sum(c.ok for c in checks), "sure": sum(c.p >= 0.95 for c in checks),
+                     "P": [round(c.p, 3) for c in checks],
                      "received": {c: by[c].received for c in ("none", "damage-min")},
                      "dealt": {c: by[c].dealt for c in ("none", "damage-max")}})
     if not rows:
@@ -268,12 +288,12 @@ def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, 
         print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
               "sooner has less time to be hit):")
         print_checks(rates)
-        print(f"  {sum(ok for _, ok, _ in rates)}/4 hold, {sum(p >= 0.95 for _, _, p in rates)}/4 with P >= 0.95")
+        print(f"  {sum(c.ok for c in rates)}/4 hold, {sum(c.p >= 0.95 for c in rates)}/4 with P >= 0.95")
     print(f"per episode (the paper's measure; {results[0].episode_rule}):")
     checks = direction(results)
     print_checks(checks)
-    held = sum(ok for _, ok, _ in checks)
-    sure = sum(p >= 0.95 for _, _, p in checks)
+    held = sum(c.ok for c in checks)
+    sure = sum(c.p >= 0.95 for c in checks)
     print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "
           f"{sure}/4 with bootstrap P >= 0.95 ({'holds for both fighters' if sure == 4 else 'does not hold'})")
 
