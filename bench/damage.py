@@ -45,6 +45,10 @@ interaction dataset the runs trained on (mid-bout, as recorded) rather than from
 placements 1-3 m apart and randomly turned, from which imitation-only fighters rarely touch:
 damage-min can only be below an imitation baseline that gets hit.
 
+``--separation LO,HI`` draws the random placements LO-HI m apart (pelvis to pelvis) instead of
+training's 1-3 m, e.g. ``0.9,1.6``, the range the recorded sparring keeps for 90 % of its frames:
+still random positions and headings, as the paper's, but within reach of each other.
+
 ``--on-fall restart`` evaluates episodes that all last ``--length`` steps: a fall restarts the
 scene from a fresh start (as in training) instead of ending the episode. The paper's "episodes of
 length 1200 each" may mean either; the per-minute lines are then the per-episode ones, and are
@@ -85,8 +89,8 @@ from typing import NamedTuple
 import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.eval.reports import (ON_FALL, RANDOM_STARTS, RunResult, Starts, evaluate_runs, paired_bootstrap_below,
-                                 write_damage_report)
+from maaip.eval.reports import (ON_FALL, ReportError, RunResult, Starts, evaluate_runs, paired_bootstrap_below,
+                                 parse_separation, random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
@@ -212,13 +216,14 @@ def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
 
 
 def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, seed: int, out: Path,
-                    starts: Starts | None = None, on_fall: str = "end") -> None:
+                    starts: Starts | None = None, on_fall: str = "end",
+                    separation: tuple[float, float] | None = None) -> None:
     """The four comparisons at each kept snapshot of the continuations' course."""
     rows = []
     start = load_toml(runs[0] / "config.toml").schedule.control_start  # where the continuations began
     for snapshots in course_snapshots(runs, every):
         results = evaluate_runs(snapshots, episodes=episodes, length=length, seed=seed, starts=starts,
-                                on_fall=on_fall)
+                                on_fall=on_fall, separation=separation)
         checks = direction(results)
         by = {r.control: r for r in results}
         rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
@@ -247,7 +252,7 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
     with atomic_path(out / "course.json") as tmp:
         tmp.write_text(json.dumps({"every": every, "episodes": episodes, "length": length, "seed": seed,
                                    "on_fall": on_fall,
-                                   "starts": RANDOM_STARTS if starts is None else starts.source,
+                                   "starts": random_starts_label(separation) if starts is None else starts.source,
                                    "course": rows}, indent=1))
 
 
@@ -266,18 +271,19 @@ def train_continuations(work: Path, timings: dict[str, float],
 
 
 def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, timings: dict[str, float]) -> None:
-    """Evaluate the three continuations on shared starts (``args``' episodes, length, seed, starts and
-    fall rule), write the table to ``args.out`` (default ``work/reports``), print it and the figure
+    """Evaluate the three continuations on shared starts (``args``' episodes, length, seed, starts,
+    separation and fall rule), write the table to ``args.out`` (default ``work/reports``), print it and the figure
     (after the course at every ``args.course``-th iteration's snapshot, when it is > 0)."""
     episodes, length, seed, course, on_fall = args.episodes, args.length, args.seed, args.course, args.on_fall
     out = args.out or work / "reports"
     starts = training_starts(runs[0]) if args.reference_starts else None
     if course:
         t = time.perf_counter()
-        evaluate_course(runs, course, episodes, length, seed, out, starts, on_fall)
+        evaluate_course(runs, course, episodes, length, seed, out, starts, on_fall, args.separation)
         timings["course"] = time.perf_counter() - t
     t = time.perf_counter()
-    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, starts=starts, on_fall=on_fall)
+    results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, starts=starts, on_fall=on_fall,
+                            separation=args.separation)
     timings["evaluation"] = time.perf_counter() - t
     print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
     files = write_damage_report(results, out)
@@ -307,6 +313,14 @@ def weights(text: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(v >= 0 for v in values):  # also refuses nan
         raise argparse.ArgumentTypeError(f"expected three non-negative weights M,I,C, got {text!r}")
     return values
+
+
+def separation(text: str) -> tuple[float, float]:
+    """``--separation``: LO,HI metres, as ``maaip report damage --separation`` takes them."""
+    try:
+        return parse_separation(text)
+    except ReportError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main() -> None:
@@ -354,6 +368,8 @@ def main() -> None:
     parser.add_argument("--reference-starts", action="store_true",
                         help="start the evaluation episodes from the interaction dataset's paired states (mid-bout, "
                              "as recorded) instead of random placements 1-3 m apart")
+    parser.add_argument("--separation", type=separation, default=None, metavar="LO,HI",
+                        help="random placements LO-HI m apart, pelvis to pelvis (default 1,3, as in training)")
     parser.add_argument("--on-fall", choices=ON_FALL, default="end",
                         help="what a fall does to an evaluation episode: end it (as in training), or restart the "
                              "scene so that every episode lasts --length steps")
@@ -362,6 +378,8 @@ def main() -> None:
     args = parser.parse_args()
     if (args.single is None) != (args.interaction is None):
         parser.error("--single and --interaction go together")
+    if args.separation is not None and args.reference_starts:
+        parser.error("--separation sets random placements; --reference-starts starts from the data instead")
     interval = cpu_preset().run.checkpoint_every  # an --imitation-run's own is checked below
     if args.course < 0 or (args.imitation_run is None and args.course % interval):
         parser.error(f"--course must be a multiple of the checkpoint interval ({interval}), got {args.course}")

@@ -403,6 +403,13 @@ StartsFrom = Annotated[Optional[str], typer.Option(
                           "mid-bout, as recorded) instead of random placements.")]
 
 
+#: `report damage` and `report heading`: how far apart random placements put the fighters.
+Separation = Annotated[Optional[str], typer.Option(
+    "--separation", metavar="LO,HI", help="Random placements' distance between the fighters' pelvises, in "
+                                          "metres (default 1,3, as in training; the recorded sparring keeps "
+                                          "about 0.9,1.6).")]
+
+
 #: `report damage` and `report heading`: what a fall does to an episode.
 OnFall = Annotated[str, typer.Option(
     "--on-fall", help="end: a fall ends the episode (as in training); restart: the scene restarts from a "
@@ -410,13 +417,15 @@ OnFall = Annotated[str, typer.Option(
 
 
 def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
-              starts_from: Optional[str], on_fall: str) -> None:
-    from maaip.eval.reports import Starts, evaluate_runs, write_damage_report, write_heading_report
+              starts_from: Optional[str], on_fall: str, separation: Optional[str]) -> None:
+    from maaip.eval.reports import (Starts, evaluate_runs, parse_separation, write_damage_report,
+                                    write_heading_report)
 
     try:
+        placement = parse_separation(separation) if separation else None
         starts = Starts.from_interaction(starts_from) if starts_from else None
         results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts,
-                                on_fall=on_fall)
+                                on_fall=on_fall, separation=placement)
         files = (write_heading_report if heading else write_damage_report)(results, out)
     except MaaipError as exc:
         fail(str(exc))
@@ -457,9 +466,11 @@ def report_damage(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,
     on_fall: OnFall = "end",
+    separation: Separation = None,
 ) -> None:
     """Damage received and dealt per fighter (the paper's Table 1)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=False, starts_from=starts_from, on_fall=on_fall)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=False, starts_from=starts_from, on_fall=on_fall,
+              separation=separation)
 
 
 @report_app.command("heading")
@@ -472,9 +483,11 @@ def report_heading(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,
     on_fall: OnFall = "end",
+    separation: Separation = None,
 ) -> None:
     """Average normalised heading return per fighter (the paper's Table 2)."""
-    _evaluate(runs, episodes, length, seed, out, as_json, heading=True, starts_from=starts_from, on_fall=on_fall)
+    _evaluate(runs, episodes, length, seed, out, as_json, heading=True, starts_from=starts_from, on_fall=on_fall,
+              separation=separation)
 
 
 @app.command()

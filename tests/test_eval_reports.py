@@ -146,6 +146,32 @@ def test_damage_report_measures_how_far_apart_the_fighters_stay(runs) -> None:
     assert one_step.steps_per_episode == [1.0] * 4 and np.mean(longer.steps_per_episode) == pytest.approx(longer.bout_steps)
 
 
+def test_random_placements_can_start_the_fighters_within_reach(runs, tmp_path) -> None:
+    from maaip.eval.reports import MIN_SEPARATION, evaluation_env
+    from maaip.sim.humanoid import N_ACTUATED
+
+    env = evaluation_env(64, 1, seed=5, separation=(0.9, 1.6))
+    qpos, _ = env.fighter_states()
+    start = np.linalg.norm(qpos[:, 0, :2] - qpos[:, 1, :2], axis=-1)
+    assert np.all((start >= 0.9) & (start <= 1.6)) and env.config.separation == (0.9, 1.6)  # restarts too
+    # At the closest range allowed, randomly turned default poses do not touch yet.
+    closest = evaluation_env(256, 1, seed=0, separation=(MIN_SEPARATION, MIN_SEPARATION))
+    assert closest.step(np.zeros((256, 2, N_ACTUATED))).damage.received.max() == 0.0
+
+    args = ["report", "damage", str(runs["none"]), "--episodes", "2", "--length", "4", "--out", str(tmp_path)]
+    (run,) = json.loads(runner.invoke(app, [*args, "--separation", "0.9,1.6", "--json"]).stdout)["runs"]
+    assert run["starts"] == "random placements 0.9-1.6 m apart"
+    assert "from random placements 0.9-1.6 m apart" in (tmp_path / "damage.md").read_text()
+    (default,) = json.loads(runner.invoke(app, [*args, "--separation", "1,3", "--json"]).stdout)["runs"]
+    assert default["starts"] == "random placements"  # training's range goes unnamed, as without the option
+    for bad in ("0.3,1", "1.6,0.9", "1", "x,y", "1,nan"):
+        result = runner.invoke(app, [*args, "--separation", bad])
+        assert result.exit_code == 2 and "--separation" in result.output, (bad, result.output)
+        assert len(result.output.strip().splitlines()) == 1 and "Traceback" not in result.output
+    both = runner.invoke(app, [*args, "--separation", "0.9,1.6", "--starts-from", str(runs["duo"])])
+    assert both.exit_code == 2 and str(runs["duo"]) in both.output
+
+
 def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
     result = runner.invoke(app, ["report", "heading", str(runs["heading"]), str(runs["none"]), "--episodes", "2",
                                  "--length", "20", "--out", str(tmp_path), "--json"])

@@ -2,7 +2,8 @@
 
 Every run is evaluated on the same seeded initial states, with deterministic policy means.
 By default these are the environment's random placements (global positions 1-3 m apart and
-orientations, drawn from ``seed``); with :class:`Starts` from an interaction dataset they are
+orientations, drawn from ``seed``; ``separation`` sets another range of distances, e.g. the
+recorded sparring's 0.9-1.6 m); with :class:`Starts` from an interaction dataset they are
 its paired states instead (both fighters' poses and velocities at seeded frames of the
 recorded sparring), i.e. the fighters start mid-bout, as in the data.
 
@@ -49,6 +50,11 @@ class ReportError(MaaipError):
 
 #: RunResult.starts of episodes from the environment's random placements.
 RANDOM_STARTS = "random placements"
+#: Random placements' pelvis-to-pelvis distance range (m) unless given another: training's.
+DEFAULT_SEPARATION: tuple[float, float] = EnvConfig().separation
+#: Closer than this, two randomly turned fighters' default poses can touch at the start
+#: (at 0.4 m, 17 of 256 scenes already received damage in their first step; at 0.5 m none).
+MIN_SEPARATION = 0.6
 #: What a fall does to a damage or heading episode: "end" it (as in training), or "restart" the
 #: scene from a fresh start and go on to the episode's full length.
 ON_FALL = ("end", "restart")
@@ -137,14 +143,52 @@ class Starts:
         return cls(ds.qpos, ds.qvel, str(path))
 
 
-def evaluation_env(episodes: int, length: int, seed: int, starts: Starts | None = None) -> FightEnv:
-    """One scene per episode, reset to the seeded starts (random placements unless ``starts``)."""
+def parse_separation(text: str) -> tuple[float, float]:
+    """``"LO,HI"`` (metres) as checked by :func:`check_separation`."""
+    try:
+        low, high = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ReportError(f"--separation takes two distances in metres, LO,HI (e.g. 0.9,1.6), got {text!r}") from None
+    return check_separation((low, high))
+
+
+def check_separation(separation: tuple[float, float]) -> tuple[float, float]:
+    """The range itself, if random placements can be drawn from it (MIN_SEPARATION <= LO <= HI)."""
+    low, high = separation
+    if not (np.isfinite(low) and np.isfinite(high) and MIN_SEPARATION <= low <= high):
+        raise ReportError(f"separation (--separation LO,HI: metres between the fighters' pelvises at the start) "
+                          f"needs {MIN_SEPARATION:g} <= LO <= HI, got {low:g},{high:g}")
+    return low, high
+
+
+def random_starts_label(separation: tuple[float, float] | None) -> str:
+    """RunResult.starts of random placements: the range is named where it is not training's."""
+    if separation is None or tuple(separation) == DEFAULT_SEPARATION:
+        return RANDOM_STARTS
+    return f"{RANDOM_STARTS} {separation[0]:g}-{separation[1]:g} m apart"
+
+
+def evaluation_env(episodes: int, length: int, seed: int, starts: Starts | None = None,
+                   separation: tuple[float, float] | None = None) -> FightEnv:
+    """One scene per episode, reset to the seeded starts (random placements ``separation`` apart,
+    training's range unless given, or ``starts``; not both)."""
+    _check_starts(starts, separation)
     if starts is None:
-        return FightEnv(episodes, seed=seed, config=EnvConfig(max_steps=length, reference_probability=0.0))
+        config = EnvConfig(max_steps=length, reference_probability=0.0,
+                           separation=DEFAULT_SEPARATION if separation is None else tuple(separation))
+        return FightEnv(episodes, seed=seed, config=config)
     env = FightEnv(episodes, seed=seed, config=EnvConfig(max_steps=length, reference_probability=1.0))
     env.set_reference_states(starts.qpos, starts.qvel)
     env.reset()
     return env
+
+
+def _check_starts(starts: Starts | None, separation: tuple[float, float] | None) -> None:
+    if separation is None:
+        return
+    if starts is not None:
+        raise ReportError(f"--separation sets random placements; the episodes start from {starts.source} instead")
+    check_separation(separation)
 
 
 def _load(run: str | Path) -> TrainedPolicy:
@@ -154,12 +198,13 @@ def _load(run: str | Path) -> TrainedPolicy:
 
 
 def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, heading: bool,
-              starts: Starts | None, on_fall: str) -> dict[str, np.ndarray]:
+              starts: Starts | None, on_fall: str, separation: tuple[float, float] | None = None
+              ) -> dict[str, np.ndarray]:
     """Run one episode per scene; sums per scene and fighter until its end (its first fall,
     or ``length`` steps where falls restart it)."""
     if policy.heading and not heading:
         raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
-    env = evaluation_env(episodes, length, seed, starts)
+    env = evaluation_env(episodes, length, seed, starts, separation)
     n, f = env.n_envs, env.n_fighters
     targets = None
     if heading:
@@ -205,19 +250,22 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
 
 
 def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200, seed: int = 0,
-                  heading: bool = False, starts: Starts | None = None, on_fall: str = "end") -> list[RunResult]:
-    """Evaluate each run on the same seeded starts (random placements, or ``starts``);
-    ``heading`` also scores the heading task; ``on_fall`` (one of ON_FALL) says whether a
-    fall ends the episode or restarts the scene."""
+                  heading: bool = False, starts: Starts | None = None, on_fall: str = "end",
+                  separation: tuple[float, float] | None = None) -> list[RunResult]:
+    """Evaluate each run on the same seeded starts (random placements, ``separation`` apart if
+    given, or ``starts``); ``heading`` also scores the heading task; ``on_fall`` (one of
+    ON_FALL) says whether a fall ends the episode or restarts the scene (a restart draws its
+    new start as the first was drawn)."""
     if episodes < 1 or length < 1:
         raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
     if on_fall not in ON_FALL:
         raise ReportError(f"on_fall (--on-fall: what a fall does to an episode) must be one of "
                           f"{', '.join(ON_FALL)}, got {on_fall!r}")
+    _check_starts(starts, separation)  # before any run is loaded
     results = []
     for run in runs:
         policy = _load(run)
-        sums = _episodes(policy, episodes, length, seed, heading, starts, on_fall)
+        sums = _episodes(policy, episodes, length, seed, heading, starts, on_fall, separation)
         received, dealt = sums["received"], sums["dealt"]
         result = RunResult(
             run=str(run), control=policy.config.reward.control, episodes=episodes, length=length,
@@ -229,7 +277,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
             steps_per_episode=sums["steps"].tolist(),
-            starts=RANDOM_STARTS if starts is None else starts.source, on_fall=on_fall,
+            starts=random_starts_label(separation) if starts is None else starts.source, on_fall=on_fall,
         )
         if heading:
             normalised = sums["heading"] / np.maximum(sums["steps"], 1)[:, None]
