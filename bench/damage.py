@@ -67,6 +67,10 @@ bench run left in DIR, each with its own reward, for ``--extra`` iterations into
 (e.g. with ``--episode-steps 1200``), and evaluates those (the reward options are refused there:
 the rewards are the source runs').
 
+``--continuation-seed S`` draws the continuations' random streams afresh from S
+(:meth:`maaip.rl.trainer.Trainer.reseed`; all three alike, so they still differ only in their
+rewards): another training sample of the same comparison from the same imitation checkpoint.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -356,6 +360,9 @@ def main() -> None:
     parser.add_argument("--from-continuations", type=Path, default=None, metavar="DIR",
                         help="go on with the three continuations in DIR (each with its own reward) instead of "
                              "continuing an imitation run")
+    parser.add_argument("--continuation-seed", type=int, default=None, metavar="S",
+                        help="the continuations draw fresh random streams from S (another training sample from "
+                             "the same checkpoint; default: they continue the checkpoint's own streams)")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -409,7 +416,7 @@ def main() -> None:
         # Ramp 0: the control reward is already at full weight in the source.
         runs = train_continuations(args.work, timings, lambda control, run: build_continuation(
             args.from_continuations / f"cont-{control}", run, control, args.extra, control_ramp=0,
-            keep_every=args.course or None, episode_steps=args.episode_steps,
+            keep_every=args.course or None, episode_steps=args.episode_steps, seed=args.continuation_seed,
             progress=progress_printer(control, args.print_every)))
         evaluate_and_report(runs, args, args.work, timings)
         return
@@ -472,13 +479,16 @@ def main() -> None:
             options_of["damage-min"] |= {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
                                          "w_control": w_control}
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
+        if args.continuation_seed is not None:
+            print(f"continuations: fresh random streams from seed {args.continuation_seed}")
         if args.interaction_statistics is not None:
             print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "
                   "first iteration")
         runs = train_continuations(work, timings, lambda control, run: build_continuation(
             imitation, run, control, args.extra, control_ramp=ramp, reward_options=options_of.get(control),
             keep_every=args.course or None, interaction_statistics=args.interaction_statistics,
-            episode_steps=args.episode_steps, demos=demos, progress=progress_printer(control, args.print_every)))
+            episode_steps=args.episode_steps, demos=demos, seed=args.continuation_seed,
+            progress=progress_printer(control, args.print_every)))
         evaluate_and_report(runs, args, work, timings)
 
 

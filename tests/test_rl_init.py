@@ -117,6 +117,26 @@ def test_imitation_continuation_equals_resuming_the_source(source, tmp_path: Pat
         assert torch.equal(x, y)
 
 
+def test_a_seeded_continuation_is_another_sample_and_repeats_under_its_seed(source, tmp_path: Path) -> None:
+    src, demos = source
+    _, state = resolve_resume(src)
+    trained = {}
+    for name, seed in (("exact", None), ("a", 7), ("b", 7), ("c", 8)):
+        cont = build_continuation(src, tmp_path / name, "none", 1, demos=demos, seed=seed)
+        if seed is not None:
+            assert cont.config.run.seed == seed
+            for name_, tensor in cont.policy.state_dict().items():  # the same starting point
+                assert torch.equal(tensor, state["policy"][name_])
+        cont.train()
+        trained[name] = _params(cont)
+
+    def same(x: str, y: str) -> bool:
+        return all(torch.equal(p, q) for p, q in zip(trained[x], trained[y]))
+
+    assert same("a", "b")
+    assert not same("a", "c") and not same("a", "exact")
+
+
 def test_continuation_refuses_its_own_or_a_used_folder(source, tmp_path: Path) -> None:
     src, demos = source
     with pytest.raises(TrainError, match="its own folder"):

@@ -149,7 +149,7 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
                        control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
                        keep_every: int | None = None, interaction_statistics: str | None = None,
                        episode_steps: int | None = None, demos: Demonstrations | None = None,
-                       progress: Callable[[dict], None] | None = None) -> Trainer:
+                       seed: int | None = None, progress: Callable[[dict], None] | None = None) -> Trainer:
     """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
 
     The trainer starts from the checkpoint's complete state (policy, value, normalisers,
@@ -158,7 +158,9 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
     ``k + extra_iterations``, and its metrics and checkpoints go to ``out``; ``source`` is only
     read. Continuations of one checkpoint with different controls therefore differ only in
     their rewards, and one with ``control="none"`` trains exactly as resuming ``source`` would.
-    ``demos`` defaults to the datasets the checkpoint names.
+    ``demos`` defaults to the datasets the checkpoint names. ``seed`` draws the continuation's
+    random streams afresh (:meth:`Trainer.reseed`, recorded as its ``run.seed``): another training
+    sample from the same checkpoint, e.g. to see how much a result owes to the streams.
     """
     config, state = resolve_resume(source)
     out = Path(out)
@@ -168,12 +170,17 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
         raise TrainError(f"{out}: already holds a run; pick another folder")
     config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp,
                                  reward_options, keep_every, interaction_statistics, episode_steps)
+    if seed is not None:
+        config = replace(config, run=replace(config.run, seed=seed)).validate()
     if demos is None:
         sources = state.get("sources") or {}
         if not sources.get("single") or not sources.get("interaction"):
             raise TrainError(f"{source}: the checkpoint names no datasets; pass the demonstrations")
         demos = load_demonstrations(sources["single"], sources["interaction"])
-    return Trainer(config, demos, out, resume_state=state, progress=progress)
+    trainer = Trainer(config, demos, out, resume_state=state, progress=progress)
+    if seed is not None:
+        trainer.reseed(seed)
+    return trainer
 
 
 def format_progress(m: dict) -> str:

@@ -509,6 +509,20 @@ class Trainer:
         self.env.falls[:] = env["falls"]
         self.env.blowups = int(env["blowups"])
 
+    def reseed(self, seed: int) -> None:
+        """Draw every random stream afresh from ``seed`` (action sampling, minibatches, replay
+        picks, resets), keeping the networks, normalisers, optimisers, replay buffers and scenes.
+
+        A continuation built this way is another training sample from the same checkpoint, where
+        the default one continues the checkpoint's own streams exactly.
+        """
+        rank = self.dist.rank
+        torch.manual_seed(_seed_for(seed, rank, 0))
+        self.generator.manual_seed(_seed_for(seed, rank, 1))
+        # In place: the heading targets and the environment hold these generators.
+        self.rng.bit_generator.state = np.random.default_rng(_seed_for(seed, rank, 2)).bit_generator.state
+        self.env.rng.bit_generator.state = np.random.default_rng(_seed_for(seed, rank, 3)).bit_generator.state
+
     def _load_replays(self, states: list | None) -> None:
         for r, s in zip(self.replays, states or [None] * len(self.replays)):
             if s is not None:
