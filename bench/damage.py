@@ -88,19 +88,15 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
-
-import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.eval.reports import (ON_FALL, ReportError, RunResult, Starts, evaluate_runs, paired_bootstrap_below,
-                                 parse_separation, random_starts_label, write_damage_report)
+from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_to_imitation,
+                                 evaluate_runs, parse_separation, random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation
 from maaip.rl.trainer import Trainer, resolve_resume
-from maaip.sim.scene import POLICY_HZ
 
 CONTROLS = ("none", "damage-min", "damage-max")
 ROOT = Path(__file__).resolve().parent.parent
@@ -155,58 +151,19 @@ def training_starts(run: Path) -> Starts:
     return Starts.from_interaction(interaction[0])
 
 
-class Check(NamedTuple):
-    """One of the paper's comparisons: what it says, whether it went the paper's way, its bootstrap P,
-    and for damage-min's the largest P that any run could have had against this imitation run."""
-
-    text: str
-    ok: bool
-    p: float
-    ceiling: float | None = None
-
-
-def direction(results: list[RunResult], per_minute: bool = False) -> list[Check]:
-    """The paper's four comparisons (min received < imitation received, max dealt > imitation dealt),
-    each with its paired-bootstrap probability over the shared episodes. ``per_minute`` compares
-    the damage per minute on their feet instead of per episode (not the paper's measure: it does
-    not credit a run for falling sooner, which leaves less time to be hit).
-
-    Damage-min's P has a ceiling: a run that is never hit is below imitation in exactly the
-    resamples that draw one of the episodes in which imitation was hit, about 1 - (1 - k/E)^E
-    for k of E; it is computed with the same resamples (a damage-min that received nothing)."""
+def direction(results: list[RunResult], per_minute: bool = False) -> list[Comparison]:
+    """The paper's four comparisons (:func:`maaip.eval.reports.compare_to_imitation`: damage-min
+    received < imitation received, damage-max dealt > imitation dealt, fighter 0's two, then
+    fighter 1's), each with its paired-bootstrap P over the shared episodes; ``per_minute``
+    compares the damage per minute on their feet instead (not the paper's measure)."""
     by = {r.control: r for r in results}
-    base, low, high = by["none"], by["damage-min"], by["damage-max"]
-
-    def steps(r: RunResult) -> np.ndarray | None:
-        return np.asarray(r.steps_per_episode) if per_minute else None
-
-    def shown(r: RunResult, key: str) -> list[float]:
-        """The figure printed: the mean per episode, or the rate in N per minute on their feet."""
-        if not per_minute:
-            return getattr(r, key)
-        return (np.sum(getattr(r, f"{key}_per_episode"), axis=0) / np.sum(r.steps_per_episode) * POLICY_HZ * 60).tolist()
-
-    low_received, base_received = np.asarray(low.received_per_episode), np.asarray(base.received_per_episode)
-    base_dealt, high_dealt = np.asarray(base.dealt_per_episode), np.asarray(high.dealt_per_episode)
-    low_v, base_rv, base_dv, high_v = shown(low, "received"), shown(base, "received"), shown(base, "dealt"), shown(high, "dealt")
-    unit = " N/min" if per_minute else ""
-    checks = []
-    for f in range(2):
-        p = paired_bootstrap_below(low_received[:, f], base_received[:, f], a_steps=steps(low), b_steps=steps(base))
-        ceiling = paired_bootstrap_below(np.zeros(len(base_received)), base_received[:, f], a_steps=steps(low),
-                                         b_steps=steps(base))
-        checks.append(Check(f"fighter {f}: damage-min received {low_v[f]:.1f} < imitation {base_rv[f]:.1f}{unit}",
-                            low_v[f] < base_rv[f], p, ceiling))
-        p = paired_bootstrap_below(base_dealt[:, f], high_dealt[:, f], a_steps=steps(base), b_steps=steps(high))
-        checks.append(Check(f"fighter {f}: damage-max dealt {high_v[f]:.1f} > imitation {base_dv[f]:.1f}{unit}",
-                            high_v[f] > base_dv[f], p))
-    return checks
+    return compare_to_imitation([by["none"], by["damage-min"], by["damage-max"]], per_minute=per_minute)
 
 
-def print_checks(checks: list[Check]) -> None:
+def print_checks(checks: list[Comparison]) -> None:
     for c in checks:
         ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
-        print(f"  {'yes' if c.ok else 'NO '}  {c.text}  (bootstrap P {c.p:.3f}{ceiling})")
+        print(f"  {'yes' if c.held else 'NO '}  {c.describe()}  (bootstrap P {c.p:.3f}{ceiling})")
 
 
 def course_snapshots(runs: list[Path], every: int) -> list[list[Path]]:
@@ -231,7 +188,7 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
         checks = direction(results)
         by = {r.control: r for r in results}
         rows.append({"iteration": results[0].iteration, "continued": results[0].iteration - start,
-                     "held": sum(c.ok for c in checks), "sure": sum(c.p >= 0.95 for c in checks),
+                     "held": sum(c.held for c in checks), "sure": sum(c.p >= 0.95 for c in checks),
                      "P": [round(c.p, 3) for c in checks],
                      "received": {c: by[c].received for c in ("none", "damage-min")},
                      "dealt": {c: by[c].dealt for c in ("none", "damage-max")}})
@@ -298,11 +255,11 @@ def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, 
         print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
               "sooner has less time to be hit):")
         print_checks(rates)
-        print(f"  {sum(c.ok for c in rates)}/4 hold, {sum(c.p >= 0.95 for c in rates)}/4 with P >= 0.95")
+        print(f"  {sum(c.held for c in rates)}/4 hold, {sum(c.p >= 0.95 for c in rates)}/4 with P >= 0.95")
     print(f"per episode (the paper's measure; {results[0].episode_rule}):")
     checks = direction(results)
     print_checks(checks)
-    held = sum(c.ok for c in checks)
+    held = sum(c.held for c in checks)
     sure = sum(c.p >= 0.95 for c in checks)
     print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "
           f"{sure}/4 with bootstrap P >= 0.95 ({'holds for both fighters' if sure == 4 else 'does not hold'})")

@@ -418,8 +418,8 @@ OnFall = Annotated[str, typer.Option(
 
 def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
               starts_from: Optional[str], on_fall: str, separation: Optional[str]) -> None:
-    from maaip.eval.reports import (Starts, evaluate_runs, parse_separation, write_damage_report,
-                                    write_heading_report)
+    from maaip.eval.reports import (Starts, compare_to_imitation, evaluate_runs, parse_separation,
+                                    write_damage_report, write_heading_report)
 
     try:
         placement = parse_separation(separation) if separation else None
@@ -427,10 +427,12 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
         results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts,
                                 on_fall=on_fall, separation=placement)
         files = (write_heading_report if heading else write_damage_report)(results, out)
+        comparisons = [] if heading else compare_to_imitation(results)
     except MaaipError as exc:
         fail(str(exc))
     if as_json:
-        typer.echo(json.dumps({"runs": [r.to_dict() for r in results]}))
+        extra = {"comparisons": [c.to_dict() for c in comparisons]} if comparisons else {}
+        typer.echo(json.dumps({"runs": [r.to_dict() for r in results], **extra}))
         return
     falls = "falls: how often the fighter fell " + (
         "(each restarts the scene)" if on_fall == "restart" else "(a fall ends the episode)")
@@ -448,6 +450,14 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
     for r in results:  # the heading task should keep the interaction: how far apart they went shows it
         console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
                       f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
+    if comparisons:
+        console.print(f"against the imitation-only run {comparisons[0].baseline_run} on the same starts (the paper: "
+                      "damage-min receives less, damage-max deals more); P: paired bootstrap over the episodes, "
+                      "near 1 = beyond the choice of starts:", highlight=False)
+        for c in comparisons:
+            ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
+            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({Path(c.run).name or c.run}, "
+                          f"P {c.p:.3f}{ceiling})", highlight=False)
     if not heading:
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "

@@ -49,13 +49,13 @@ def test_direction_holds_beyond_chance_only_where_the_imitation_twin_gets_hit(be
     never_hit = result("damage-min", np.zeros((episodes, 2)))
     hits_hard = result("damage-max", twin * 10 + 1.0)  # each fighter deals more in every episode
     checks = bench.direction([result("none", twin), never_hit, hits_hard])
-    assert [c.ok for c in checks] == [True, True, True, True]
+    assert [c.held for c in checks] == [True, True, True, True]
     min_f0, max_f0, min_f1, max_f1 = checks
     # A damage-min never hit is below the twin exactly in the resamples that draw one of its hits.
     assert min_f0.p == min_f0.ceiling == pytest.approx(1 - (1 - 3 / episodes) ** episodes, abs=0.04)
     assert min_f0.p < 0.95 and min_f1.p == min_f1.ceiling == 1.0
     assert max_f0.ceiling is None and max_f0.p == max_f1.p == 1.0
-    assert "damage-min received 0.0 < imitation 2.3" in min_f0.text
+    assert "damage-min received 0.0 < imitation 2.3" in min_f0.describe()
 
 
 def test_per_minute_credits_no_run_for_falling_sooner(bench) -> None:
@@ -67,10 +67,10 @@ def test_per_minute_credits_no_run_for_falling_sooner(bench) -> None:
     per_episode = bench.direction(runs)
     per_minute = bench.direction(runs, per_minute=True)
     # A third more per episode, but on its feet four times as long: a third as much per minute.
-    assert not per_episode[0].ok and per_episode[0].p == 0.0
-    assert per_minute[0].ok and per_minute[0].p == 1.0
-    assert "60.0 < imitation 180.0 N/min" in per_minute[0].text  # 40 N in 40 s against 30 N in 10 s
-    assert not per_minute[1].ok and per_minute[1].p == 0.0  # damage-max dealt exactly as much: not more
+    assert not per_episode[0].held and per_episode[0].p == 0.0
+    assert per_minute[0].held and per_minute[0].p == 1.0
+    assert "60.0 < imitation 180.0 N/min" in per_minute[0].describe()  # 40 N in 40 s against 30 N in 10 s
+    assert not per_minute[1].held and per_minute[1].p == 0.0  # damage-max dealt exactly as much: not more
 
 
 def test_separation_option_takes_what_the_report_takes(bench) -> None:

@@ -26,7 +26,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     ds, duo = make_datasets(folder)
     demos = load_demonstrations(ds, [duo])
     out = {"ds": ds, "duo": duo}
-    for control in ("none", "heading"):
+    for control in ("none", "heading", "damage-min"):
         config = tiny_config(iterations=2)
         config = replace(config, reward=replace(config.reward, control=control)).validate()
         Trainer(config, demos, folder / control).train()
@@ -109,6 +109,54 @@ def test_paired_bootstrap_counts_resamples_with_the_lower_mean() -> None:
         paired_bootstrap_below(a, b, a_steps=np.ones(32))
     with pytest.raises(ReportError, match="positive"):
         paired_bootstrap_below(a, b, a_steps=np.zeros(32), b_steps=np.ones(32))
+
+
+def test_damage_report_compares_control_runs_with_the_imitation_run(runs, tmp_path) -> None:
+    args = ["report", "damage", str(runs["none"]), str(runs["damage-min"]), "--episodes", "3", "--length", "30",
+            "--out", str(tmp_path)]
+    report = json.loads(runner.invoke(app, [*args, "--json"]).stdout)
+    base, low = report["runs"]
+    comparisons = report["comparisons"]
+    assert [(c["control"], c["fighter"], c["measure"]) for c in comparisons] == [
+        ("damage-min", 0, "received"), ("damage-min", 1, "received")]
+    for c in comparisons:
+        assert (c["value"], c["baseline"]) == (low["received"][c["fighter"]], base["received"][c["fighter"]])
+        assert c["baseline_run"] == str(runs["none"]) and c["held"] == (c["value"] < c["baseline"])
+        assert 0.0 <= c["p"] <= c["ceiling"] <= 1.0
+    table = runner.invoke(app, args)
+    assert table.exit_code == 0, table.output
+    assert f"against the imitation-only run {runs['none']}" in " ".join(table.output.split())
+    assert f"fighter 1: damage-min received {low['received'][1]:.1f} < imitation" in table.output
+    # The per-episode sums behind the table, one row per run and episode.
+    lines = (tmp_path / "damage_episodes.csv").read_text().splitlines()
+    assert lines[0] == "run,control,episode,steps,received_f0,received_f1,dealt_f0,dealt_f1"
+    assert len(lines) == 1 + 2 * 3
+    rows = [line.split(",") for line in lines[1:]]
+    assert [(r[1], int(r[2])) for r in rows] == [(c, k) for c in ("none", "damage-min") for k in range(3)]
+    np.testing.assert_allclose([float(r[5]) for r in rows[3:]], np.array(low["received_per_episode"])[:, 1],
+                               rtol=1e-5)
+    alone = json.loads(runner.invoke(app, ["report", "damage", str(runs["damage-min"]), "--episodes", "1",
+                                           "--length", "5", "--out", str(tmp_path), "--json"]).stdout)
+    assert "comparisons" not in alone  # no imitation-only run to compare with
+
+
+def test_comparisons_pair_the_episodes_and_read_damage_max_the_other_way() -> None:
+    from maaip.eval.reports import compare_to_imitation
+    from test_bench_damage import result
+
+    twin = np.zeros((40, 2))
+    twin[:, 0] = 5.0
+    more = result("damage-max", twin * 3)  # deals (what the opponent receives) 15 where the twin deals 5
+    less = result("damage-min", twin / 5)
+    checks = compare_to_imitation([less, result("none", twin), more])
+    assert [(c.fighter, c.control) for c in checks] == [(0, "damage-min"), (0, "damage-max"),
+                                                       (1, "damage-min"), (1, "damage-max")]
+    min_f0, max_f0, min_f1, max_f1 = checks
+    assert min_f0.held and min_f0.p == 1.0 and (min_f0.value, min_f0.baseline) == (1.0, 5.0)
+    assert max_f1.measure == "dealt" and max_f1.held and max_f1.p == 1.0 and max_f1.ceiling is None
+    assert not max_f0.held and max_f0.p == 0.0  # fighter 0 deals nothing in either run
+    assert not min_f1.held and min_f1.ceiling == 0.0  # a twin never hit: nothing can be below it
+    assert compare_to_imitation([less, more]) == []
 
 
 def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:

@@ -29,19 +29,23 @@ in [0, 1]) over the episode, i.e. the return divided by the episode length.
 
 from __future__ import annotations
 
+import csv
+import io
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError
 from maaip.eval.imitation import fighter_distances
 from maaip.eval.tables import TableFiles, write_table
 from maaip.rl.inference import TrainedPolicy, load_policy
 from maaip.rl.rewards import HeadingTargets, heading_in_local_frame, heading_reward, root_yaw
 from maaip.sim.env import EnvConfig, FightEnv
+from maaip.sim.scene import POLICY_HZ
 
 
 class ReportError(MaaipError):
@@ -314,6 +318,91 @@ def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, 
     return float((a[idx].sum(1) / a_steps[idx].sum(1) < b[idx].sum(1) / b_steps[idx].sum(1)).mean())
 
 
+@dataclass(frozen=True)
+class Comparison:
+    """One fighter of a damage-min or damage-max run against the imitation-only run evaluated on
+    the same starts, as the paper reads its Table 1: damage-min's damage received should be below
+    imitation's, damage-max's damage dealt above it."""
+
+    run: str
+    control: str
+    fighter: int
+    #: "received" (damage-min) or "dealt" (damage-max)
+    measure: str
+    #: the mean per episode, or N per minute on their feet where ``per_minute``
+    value: float
+    baseline: float
+    baseline_run: str
+    #: paired-bootstrap share of resamples in which the paper's direction holds
+    p: float
+    #: damage-min only: the P that a run never hit would have (against an imitation run hit in
+    #: few episodes, no damage-min run can be below it beyond chance)
+    ceiling: float | None = None
+    per_minute: bool = False
+
+    @property
+    def held(self) -> bool:
+        """Whether the means went the paper's way."""
+        return self.value < self.baseline if self.measure == "received" else self.value > self.baseline
+
+    def describe(self) -> str:
+        """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8``."""
+        sign = "<" if self.measure == "received" else ">"
+        unit = " N/min" if self.per_minute else ""
+        return (f"fighter {self.fighter}: {self.control} {self.measure} {self.value:.1f} {sign} "
+                f"imitation {self.baseline:.1f}{unit}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**{k: v for k, v in asdict(self).items() if v is not None}, "held": self.held}
+
+
+def compare_to_imitation(results: list[RunResult], per_minute: bool = False) -> list[Comparison]:
+    """Each damage-min and damage-max run among ``results`` against the first imitation-only one
+    (``control`` "none"), per fighter, ordered by fighter, then as the runs are given; empty
+    without an imitation-only run. The results must come from one :func:`evaluate_runs` call
+    (the same starts), since episodes are paired.
+
+    P is :func:`paired_bootstrap_below` on the per-episode sums; ``per_minute`` compares the
+    damage per minute on their feet instead (sum over episodes / their summed lengths), which
+    does not credit a run for falling sooner; it is not the paper's measure.
+    """
+    base = next((r for r in results if r.control == "none"), None)
+    if base is None:
+        return []
+    controls = [r for r in results if r.control in ("damage-min", "damage-max")]
+
+    def per_episode(r: RunResult, measure: str) -> np.ndarray:
+        return np.asarray(getattr(r, f"{measure}_per_episode"), dtype=float)
+
+    def steps(r: RunResult) -> np.ndarray | None:
+        return np.asarray(r.steps_per_episode, dtype=float) if per_minute else None
+
+    def shown(r: RunResult, measure: str, fighter: int) -> float:
+        if not per_minute:
+            return float(getattr(r, measure)[fighter])
+        return float(per_episode(r, measure)[:, fighter].sum() / np.sum(r.steps_per_episode) * POLICY_HZ * 60)
+
+    out = []
+    for fighter in range(2):
+        for r in controls:
+            if len(r.steps_per_episode) != len(base.steps_per_episode):
+                raise ReportError(f"{r.run} and {base.run} were evaluated on different episodes")
+            if r.control == "damage-min":  # below the baseline
+                measure, a, b, a_steps, b_steps = "received", r, base, steps(r), steps(base)
+            else:  # above it: the baseline below the run
+                measure, a, b, a_steps, b_steps = "dealt", base, r, steps(base), steps(r)
+            p = paired_bootstrap_below(per_episode(a, measure)[:, fighter], per_episode(b, measure)[:, fighter],
+                                       a_steps=a_steps, b_steps=b_steps)
+            ceiling = None
+            if measure == "received":
+                ceiling = paired_bootstrap_below(np.zeros(len(base.steps_per_episode)),
+                                                 per_episode(base, measure)[:, fighter], a_steps=a_steps,
+                                                 b_steps=b_steps)
+            out.append(Comparison(r.run, r.control, fighter, measure, shown(r, measure, fighter),
+                                  shown(base, measure, fighter), base.run, p, ceiling, per_minute))
+    return out
+
+
 def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
              "dealt": r.dealt, "dealt_std": r.dealt_std, "dealt_by_hands": r.dealt_by_hands,
@@ -321,9 +410,27 @@ def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableF
              "episodes_hit": [float(x) for x in r.episodes_hit], "distance_m": r.distance_m,
              "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
     r0 = results[0]
-    return write_table(rows, out_dir, "damage", f"Mean damage received (N), {r0.episodes} episodes x {r0.length} "
-                       f"steps from {r0.starts} ({r0.episode_rule})", chart="received", error="received_std",
-                       label="control", ylabel="damage received (N)")
+    files = write_table(rows, out_dir, "damage", f"Mean damage received (N), {r0.episodes} episodes x {r0.length} "
+                        f"steps from {r0.starts} ({r0.episode_rule})", chart="received", error="received_std",
+                        label="control", ylabel="damage received (N)")
+    episodes = Path(out_dir) / "damage_episodes.csv"
+    with atomic_path(episodes) as tmp:
+        tmp.write_text(damage_episodes_csv(results))
+    return replace(files, extra=(episodes,))
+
+
+def damage_episodes_csv(results: list[RunResult]) -> str:
+    """The per-episode sums behind the damage table, one row per run and episode (the episodes
+    are the same starts for every run, so rows with the same ``episode`` pair up): for readers
+    who want their own statistics of these heavy-tailed sums."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["run", "control", "episode", "steps", "received_f0", "received_f1", "dealt_f0", "dealt_f1"])
+    for r in results:
+        for k, (steps, received, dealt) in enumerate(zip(r.steps_per_episode, r.received_per_episode,
+                                                         r.dealt_per_episode)):
+            writer.writerow([r.run, r.control, k, int(steps), *(f"{v:.6g}" for v in (*received, *dealt))])
+    return out.getvalue()
 
 
 def write_heading_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:

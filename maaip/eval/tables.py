@@ -35,9 +35,11 @@ class TableFiles:
     markdown: Path
     json: Path
     png: Path | None
+    #: further files written beside the table (e.g. the per-episode sums behind it)
+    extra: tuple[Path, ...] = ()
 
     def paths(self) -> list[Path]:
-        return [p for p in (self.csv, self.markdown, self.json, self.png) if p is not None]
+        return [p for p in (self.csv, self.markdown, self.json, self.png, *self.extra) if p is not None]
 
 
 def _is_list(value: Any) -> bool:
