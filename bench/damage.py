@@ -32,8 +32,10 @@ whenever nothing touches the fighter. The damage-max continuation takes the pape
 unless ``--approach-weight A`` gives a share A of it to closing in on the opponent
 (``maaip.rl.rewards``; not in the paper: at this scale the paper's reward alone did not make
 the fighters step in), and damage-min's unless ``--keep-away-weight B`` gives a share B of it
-to keeping the opponent beyond ``keep_away_reach`` (not in the paper either: the paper's reward
-is 1 whenever nothing touches the fighter, so it says nothing until a blow lands). The table's ``hands``
+to keeping the opponent beyond ``--keep-away-reach R`` m (default 1.0; not in the paper either: the
+paper's reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands),
+paid only while the fighter's pelvis is at least ``--keep-away-min-height H`` m up (default 0:
+always; leaning or falling back gains distance too). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
 
 ``--course K`` keeps every K-th iteration's snapshot of the continuations and, before the
@@ -306,6 +308,12 @@ def main() -> None:
     parser.add_argument("--keep-away-weight", type=float, default=0.0,
                         help="share of the damage-min reward that pays for keeping the opponent out of reach "
                              "(0: the paper's reward)")
+    parser.add_argument("--keep-away-reach", type=float, default=None, metavar="R",
+                        help="with --keep-away-weight: the distance (m, pelvis to pelvis) from which keeping away "
+                             "pays in full (default: the config's 1.0)")
+    parser.add_argument("--keep-away-min-height", type=float, default=None, metavar="H",
+                        help="with --keep-away-weight: keeping away pays only while the fighter's pelvis is at least "
+                             "H m up (default: the config's 0, always)")
     parser.add_argument("--damage-min-weights", type=weights, default=None, metavar="M,I,C",
                         help="damage-min's reward weights w_M,w_I,w_C (default: the paper's 0.1,0.4,0.5, which halve "
                              "the imitation weights of the imitation run's 0.2,0.8)")
@@ -342,6 +350,8 @@ def main() -> None:
     args = parser.parse_args()
     if (args.single is None) != (args.interaction is None):
         parser.error("--single and --interaction go together")
+    if args.keep_away_weight == 0.0 and (args.keep_away_reach is not None or args.keep_away_min_height is not None):
+        parser.error("--keep-away-reach and --keep-away-min-height shape the keep-away term: give --keep-away-weight")
     if args.separation is not None and args.reference_starts:
         parser.error("--separation sets random placements; --reference-starts starts from the data instead")
     interval = cpu_preset().run.checkpoint_every  # an --imitation-run's own is checked below
@@ -361,6 +371,8 @@ def main() -> None:
             parser.error("--from-continuations needs --work, a new folder for the continued runs")
         reward_flags = {"--approach-weight": args.approach_weight != 0.0,
                         "--keep-away-weight": args.keep_away_weight != 0.0,
+                        "--keep-away-reach": args.keep_away_reach is not None,
+                        "--keep-away-min-height": args.keep_away_min_height is not None,
                         "--damage-min-weights": args.damage_min_weights is not None,
                         "--control-ramp": args.control_ramp is not None,
                         "--interaction-statistics": args.interaction_statistics is not None,
@@ -431,6 +443,11 @@ def main() -> None:
                                 else "the paper's reward"))
         print("damage-min: " + (f"with keep-away weight {args.keep_away_weight}" if args.keep_away_weight
                                 else "the paper's reward"))
+        for key in ("keep_away_reach", "keep_away_min_height"):
+            value = getattr(args, key)
+            if value is not None:
+                options_of["damage-min"][key] = value
+                print(f"damage-min: {key} {value}")
         if args.damage_min_weights is not None:
             w_motion, w_interaction, w_control = args.damage_min_weights
             options_of["damage-min"] |= {"w_motion_control": w_motion, "w_interaction_control": w_interaction,

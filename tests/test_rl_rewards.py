@@ -15,8 +15,8 @@ from maaip.rl.mappo import bootstrap_values, bound_loss, gae
 from maaip.rl.networks import GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, approach_reward, damage_max_control,
-                              damage_max_reward, damage_min_control, damage_min_reward, heading_in_local_frame,
+from maaip.rl.rewards import (OPPONENT_XY, ROOT_HEIGHT, ROOT_VELOCITY_XY, HeadingTargets, approach_reward,
+                              damage_max_control, damage_max_reward, damage_min_control, damage_min_reward, heading_in_local_frame,
                               heading_reward, keep_away_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule, ramp_factor
 
@@ -66,9 +66,21 @@ def test_damage_min_control_with_and_without_the_keep_away_term() -> None:
     assert damage_min_control(mixed, received, next_obs)[0].tolist() == pytest.approx(expected)
     with pytest.raises(ConfigError, match="damage-min reward only"):
         replace(cpu_preset(), reward=replace(paper, control="damage-max", keep_away_weight=0.5)).validate()
-    for bad in ({"keep_away_weight": 1.5}, {"keep_away_reach": 0.0}, {"keep_away_error_scale": float("nan")}):
+    for bad in ({"keep_away_weight": 1.5}, {"keep_away_reach": 0.0}, {"keep_away_error_scale": float("nan")},
+                {"keep_away_min_height": -0.1}):
         with pytest.raises(ConfigError, match="keep_away"):
             replace(cpu_preset(), reward=replace(paper, **bad)).validate()
+
+
+def test_keep_away_term_pays_only_while_the_pelvis_is_up_with_a_min_height() -> None:
+    received = np.zeros((1, 2))
+    next_obs = np.zeros((1, 2, 274))
+    next_obs[..., OPPONENT_XY] = [[2.0, 0.0], [2.0, 0.0]]  # both out of reach
+    next_obs[..., ROOT_HEIGHT] = [0.9, 0.5]  # fighter 0 standing, fighter 1 going down
+    keep = RewardConfig(control="damage-min", damage_scale=0.01, keep_away_weight=0.5)
+    assert damage_min_control(keep, received, next_obs)[0].tolist() == pytest.approx([1.0, 1.0])
+    upright = replace(keep, keep_away_min_height=0.8)
+    assert damage_min_control(upright, received, next_obs)[0].tolist() == pytest.approx([1.0, 0.5])
 
 
 def test_heading_reward_and_frames() -> None:

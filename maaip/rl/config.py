@@ -117,6 +117,8 @@ class RewardConfig:
     keep_away_weight: float = 0.0
     keep_away_reach: float = 1.0
     keep_away_error_scale: float = 4.0
+    #: r_keep counts only while the fighter's pelvis is at least this high (m); 0 = always.
+    keep_away_min_height: float = 0.0
     #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
     heading_speed: float = 1.0
     heading_error_scale: float = 0.25
@@ -211,6 +213,9 @@ class TrainConfig:
             value = getattr(self.reward, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"reward.{key} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.reward.keep_away_min_height) and self.reward.keep_away_min_height >= 0.0):
+            raise ConfigError(f"reward.keep_away_min_height must be finite and >= 0, got "
+                              f"{self.reward.keep_away_min_height}")
         return self
 
     def weights(self) -> tuple[float, float, float]:

@@ -6,6 +6,8 @@ damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the
         r = (1 - b) r_damage + b r_keep,  r_keep = exp(-k max(0, R - |d|)^2),
     d the opponent's root from the fighter's on the floor and R ``keep_away_reach``: the damage
     reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands.
+    With ``keep_away_min_height`` h > 0, r_keep counts only while the fighter's pelvis is at
+    least h m up (else 0): leaning or falling back gains distance too, and should not pay.
 damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
     Optional, not in the paper (``RewardConfig.approach_weight`` a > 0): an approach term,
         r = (1 - a) r_damage + a r_approach,  r_approach = exp(-k max(0, v* - d . v_xy)^2),
@@ -28,7 +30,8 @@ from maaip.rl.config import RewardConfig
 
 #: Where the approach term reads a full observation (maaip.sim.observations.FULL_SPEC; the
 #: trainer checks it): the opponent's root x, y and the fighter's own root velocity x, y, both
-#: in the fighter's heading frame.
+#: in the fighter's heading frame; the keep-away term reads the fighter's pelvis height.
+ROOT_HEIGHT = 0
 OPPONENT_XY = slice(223, 225)
 ROOT_VELOCITY_XY = slice(133, 135)
 
@@ -71,6 +74,8 @@ def damage_min_control(reward: RewardConfig, received: np.ndarray, next_obs: np.
     b = reward.keep_away_weight
     if b > 0:
         keep = keep_away_reward(next_obs[..., OPPONENT_XY], reward.keep_away_reach, reward.keep_away_error_scale)
+        if reward.keep_away_min_height > 0:
+            keep = np.where(next_obs[..., ROOT_HEIGHT] >= reward.keep_away_min_height, keep, 0.0)
         r = (1 - b) * r + b * keep
     return r
 

@@ -40,8 +40,8 @@ from maaip.rl.mappo import MAPPO, PPOBatch, bootstrap_values, gae
 from maaip.rl.networks import CentralValue, GaussianPolicy
 from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
-from maaip.rl.rewards import (OPPONENT_XY, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control, damage_min_control,
-                              heading_in_local_frame, heading_reward, root_yaw)
+from maaip.rl.rewards import (OPPONENT_XY, ROOT_HEIGHT, ROOT_VELOCITY_XY, HeadingTargets, damage_max_control,
+                              damage_min_control, heading_in_local_frame, heading_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule
 from maaip.threads import available_cores, torch_threads
 
@@ -78,8 +78,8 @@ class Trainer:
         from maaip.sim.observations import FULL_SIZE as SIM_FULL, FULL_SPEC, SELF_SIZE as SIM_SELF
 
         assert (SIM_FULL, SIM_SELF) == (FULL_SIZE, SELF_SIZE)
-        assert (FULL_SPEC.slices["opp_root_pos"].start, FULL_SPEC.slices["body_linvel"].start) == \
-            (OPPONENT_XY.start, ROOT_VELOCITY_XY.start)
+        assert (FULL_SPEC.slices["root_height"].start, FULL_SPEC.slices["opp_root_pos"].start,
+                FULL_SPEC.slices["body_linvel"].start) == (ROOT_HEIGHT, OPPONENT_XY.start, ROOT_VELOCITY_XY.start)
         self.config = config.validate()
         cfg = self.config
         self.demos = demos
