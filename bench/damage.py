@@ -35,7 +35,9 @@ the fighters step in), and damage-min's unless ``--keep-away-weight B`` gives a 
 to keeping the opponent beyond ``--keep-away-reach R`` m (default 1.0; not in the paper either: the
 paper's reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands),
 paid only while the fighter's pelvis is at least ``--keep-away-min-height H`` m up (default 0:
-always; leaning or falling back gains distance too). The table's ``hands``
+always; leaning or falling back gains distance too). ``--damage-min-scale W`` sets damage-min's
+w in exp(-w |f|) (default: the config's 0.005, under which a fighter leaning on the other with
+15 N for a whole episode keeps 0.93 of the reward, yet piles up ~18,000 N of damage). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
 
 ``--course K`` keeps every K-th iteration's snapshot of the continuations and, before the
@@ -89,13 +91,14 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from maaip.data.takes import atomic_path
 from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_to_imitation,
                                  evaluate_runs, parse_separation, random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
-from maaip.rl.config import cpu_preset, load_toml
+from maaip.rl.config import ConfigError, cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
 from maaip.rl.launch import build_continuation
 from maaip.rl.trainer import Trainer, resolve_resume
@@ -314,6 +317,8 @@ def main() -> None:
     parser.add_argument("--keep-away-min-height", type=float, default=None, metavar="H",
                         help="with --keep-away-weight: keeping away pays only while the fighter's pelvis is at least "
                              "H m up (default: the config's 0, always)")
+    parser.add_argument("--damage-min-scale", type=float, default=None, metavar="W",
+                        help="damage-min's w in exp(-w |f|), f in N (default: the config's 0.005)")
     parser.add_argument("--damage-min-weights", type=weights, default=None, metavar="M,I,C",
                         help="damage-min's reward weights w_M,w_I,w_C (default: the paper's 0.1,0.4,0.5, which halve "
                              "the imitation weights of the imitation run's 0.2,0.8)")
@@ -373,6 +378,7 @@ def main() -> None:
                         "--keep-away-weight": args.keep_away_weight != 0.0,
                         "--keep-away-reach": args.keep_away_reach is not None,
                         "--keep-away-min-height": args.keep_away_min_height is not None,
+                        "--damage-min-scale": args.damage_min_scale is not None,
                         "--damage-min-weights": args.damage_min_weights is not None,
                         "--control-ramp": args.control_ramp is not None,
                         "--interaction-statistics": args.interaction_statistics is not None,
@@ -448,11 +454,19 @@ def main() -> None:
             if value is not None:
                 options_of["damage-min"][key] = value
                 print(f"damage-min: {key} {value}")
+        if args.damage_min_scale is not None:
+            options_of["damage-min"]["damage_scale"] = args.damage_min_scale
+            print(f"damage-min: damage scale w {args.damage_min_scale}")
         if args.damage_min_weights is not None:
             w_motion, w_interaction, w_control = args.damage_min_weights
             options_of["damage-min"] |= {"w_motion_control": w_motion, "w_interaction_control": w_interaction,
                                          "w_control": w_control}
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
+        for control, options in options_of.items():  # refuse bad reward flags before any training
+            try:
+                replace(config, reward=replace(config.reward, control=control, **(options or {}))).validate()
+            except ConfigError as err:
+                parser.error(str(err))
         if args.continuation_seed is not None:
             print(f"continuations: fresh random streams from seed {args.continuation_seed}")
         if args.interaction_statistics is not None:

@@ -70,6 +70,9 @@ def test_damage_min_control_with_and_without_the_keep_away_term() -> None:
                 {"keep_away_min_height": -0.1}):
         with pytest.raises(ConfigError, match="keep_away"):
             replace(cpu_preset(), reward=replace(paper, **bad)).validate()
+    for bad_scale in (0.0, -0.01, float("inf")):
+        with pytest.raises(ConfigError, match="damage_scale"):
+            replace(cpu_preset(), reward=replace(paper, damage_scale=bad_scale)).validate()
 
 
 def test_keep_away_term_pays_only_while_the_pelvis_is_up_with_a_min_height() -> None:

@@ -102,7 +102,8 @@ class RewardConfig:
     w_motion_control: float = 0.1
     w_interaction_control: float = 0.4
     w_control: float = 0.5
-    #: damage rewards: exp(-w |f|) and 1 - exp(-w |f|), f in newtons.
+    #: damage rewards: exp(-w |f|) and 1 - exp(-w |f|), f in newtons (the paper gives no w). At
+    #: 0.005 a steady 15 N lean still pays 0.93 of the damage-min reward.
     damage_scale: float = 0.005
     #: damage-max only, not in the paper: share a of an approach term, r^C = (1 - a) r_damage
     #: + a r_approach, r_approach = exp(-approach_error_scale max(0, v* - d_opp . v_xy)^2)
@@ -209,7 +210,7 @@ class TrainConfig:
         if self.reward.keep_away_weight > 0 and self.reward.control != "damage-min":
             raise ConfigError(f"reward.keep_away_weight is part of the damage-min reward only (control is "
                               f"{self.reward.control!r}); set it to 0")
-        for key in ("keep_away_reach", "keep_away_error_scale"):
+        for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale"):
             value = getattr(self.reward, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"reward.{key} must be finite and > 0, got {value}")
