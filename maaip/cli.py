@@ -418,7 +418,7 @@ OnFall = Annotated[str, typer.Option(
 
 def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
               starts_from: Optional[str], on_fall: str, separation: Optional[str]) -> None:
-    from maaip.eval.reports import (Starts, compare_to_imitation, evaluate_runs, parse_separation,
+    from maaip.eval.reports import (Starts, compare_pooled, compare_to_imitation, evaluate_runs, parse_separation,
                                     write_damage_report, write_heading_report)
 
     try:
@@ -428,10 +428,13 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                                 on_fall=on_fall, separation=placement)
         files = (write_heading_report if heading else write_damage_report)(results, out)
         comparisons = [] if heading else compare_to_imitation(results)
+        pooled = [] if heading else compare_pooled(results)
     except MaaipError as exc:
         fail(str(exc))
     if as_json:
         extra = {"comparisons": [c.to_dict() for c in comparisons]} if comparisons else {}
+        if pooled:
+            extra["pooled"] = [c.to_dict() for c in pooled]
         typer.echo(json.dumps({"runs": [r.to_dict() for r in results], **extra}))
         return
     falls = "falls: how often the fighter fell " + (
@@ -451,13 +454,21 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
         console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
                       f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
     if comparisons:
-        console.print(f"against the imitation-only run {comparisons[0].baseline_run} on the same starts (the paper: "
-                      "damage-min receives less, damage-max deals more); P: paired bootstrap over the episodes, "
-                      "near 1 = beyond the choice of starts:", highlight=False)
+        baselines = list(dict.fromkeys(c.baseline_run for c in comparisons))
+        console.print(f"against the imitation-only run{'s' if len(baselines) > 1 else ''} "
+                      f"{', '.join(baselines)} on the same starts (the paper: damage-min receives less, damage-max "
+                      "deals more); P: paired bootstrap over the episodes, near 1 = beyond the choice of starts:",
+                      highlight=False)
         for c in comparisons:
             ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
-            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({Path(c.run).name or c.run}, "
+            against = f" vs {Path(c.baseline_run).name or c.baseline_run}" if len(baselines) > 1 else ""
+            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({Path(c.run).name or c.run}{against}, "
                           f"P {c.p:.3f}{ceiling})", highlight=False)
+    if pooled:
+        console.print("pooled over training samples (all runs of a control reward against all imitation-only "
+                      "ones); P: bootstrap over the runs and the episodes:", highlight=False)
+        for c in pooled:
+            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  (P {c.p:.3f})", highlight=False)
     if not heading:
         if not any(r.made_contact for r in results):
             console.print("no fighter touched the other in any episode: these policies do not engage yet "

@@ -159,6 +159,71 @@ def test_comparisons_pair_the_episodes_and_read_damage_max_the_other_way() -> No
     assert compare_to_imitation([less, more]) == []
 
 
+def test_damage_report_with_two_imitation_runs_compares_with_both_and_pools(runs, tmp_path) -> None:
+    import shutil
+
+    twin = shutil.copytree(runs["none"], tmp_path / "twin")
+    args = ["report", "damage", str(runs["none"]), str(twin), str(runs["damage-min"]), "--episodes", "2",
+            "--length", "20", "--out", str(tmp_path / "out")]
+    report = json.loads(runner.invoke(app, [*args, "--json"]).stdout)
+    assert [(c["fighter"], c["baseline_run"]) for c in report["comparisons"]] == [
+        (f, str(base)) for f in (0, 1) for base in (runs["none"], twin)]
+    (f0, f1) = report["pooled"]
+    assert (f0["control"], f0["runs"], f0["baseline_runs"]) == ("damage-min", [str(runs["damage-min"])],
+                                                                [str(runs["none"]), str(twin)])
+    assert f1["value"] == report["runs"][2]["received"][1] and 0.0 <= f1["p"] <= 1.0
+    table = runner.invoke(app, args)
+    assert table.exit_code == 0, table.output
+    text = " ".join(table.output.split())
+    assert "against the imitation-only runs" in text and "vs twin, P" in text
+    assert "pooled over training samples" in text and "(1 run vs 2)" in text
+
+
+def test_every_control_run_is_compared_with_every_imitation_run() -> None:
+    from maaip.eval.reports import compare_to_imitation
+    from test_bench_damage import result
+
+    low, high = np.full((40, 2), 1.0), np.full((40, 2), 9.0)
+    twin_a, twin_b = result("none", np.full((40, 2), 5.0)), result("none", np.full((40, 2), 0.5))
+    twin_b = replace(twin_b, run="twin-b")
+    checks = compare_to_imitation([twin_a, result("damage-min", low), twin_b, result("damage-max", high)])
+    assert [(c.fighter, c.control, c.baseline_run) for c in checks] == [
+        (f, control, twin) for f in (0, 1) for control in ("damage-min", "damage-max") for twin in ("none", "twin-b")]
+    min_vs_a, min_vs_b = checks[:2]
+    assert min_vs_a.held and min_vs_a.p == 1.0 and not min_vs_b.held and min_vs_b.p == 0.0
+
+
+def test_pooled_bootstrap_resamples_training_samples_as_well_as_episodes() -> None:
+    from maaip.eval.reports import ReportError, pooled_bootstrap_below
+
+    b = [np.full(50, 5.0)]
+    assert pooled_bootstrap_below([np.full(50, 1.0), np.full(50, 2.0)], b) == 1.0
+    # One sample well below the baseline, one above it: each pairing alone is certain, the group
+    # is not; it is below only where the resample draws the low sample twice (1 in 4).
+    split = [np.full(50, 1.0), np.full(50, 10.0)]
+    assert pooled_bootstrap_below(split, b, resamples=8000) == pytest.approx(0.25, abs=0.03)
+    with pytest.raises(ReportError, match="same episodes"):
+        pooled_bootstrap_below([np.zeros(4)], [np.zeros(5)])
+
+
+def test_pooled_comparisons_group_the_runs_by_control_reward() -> None:
+    from maaip.eval.reports import compare_pooled
+    from test_bench_damage import result
+
+    def named(control: str, name: str, value: float):
+        return replace(result(control, np.full((20, 2), value)), run=name)
+
+    twins = [named("none", "twin-a", 4.0), named("none", "twin-b", 6.0)]
+    mins = [named("damage-min", "min-a", 1.0), named("damage-min", "min-b", 7.0)]
+    pooled = compare_pooled([*twins, *mins, named("damage-max", "max-a", 8.0)])
+    assert [(c.fighter, c.control) for c in pooled] == [(f, c) for f in (0, 1) for c in ("damage-min", "damage-max")]
+    low, high = pooled[0], pooled[1]
+    assert (low.value, low.baseline, low.runs, low.baseline_runs) == (4.0, 5.0, ["min-a", "min-b"], ["twin-a", "twin-b"])
+    assert low.held and 0.0 < low.p < 1.0  # min-b above both twins: not beyond which samples were drawn
+    assert high.measure == "dealt" and high.held and high.p == 1.0 and high.describe().endswith("(1 run vs 2)")
+    assert compare_pooled([twins[0], mins[0]]) == []  # one of each: that is compare_to_imitation's pair
+
+
 def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:
     args = ["report", "damage", str(runs["none"]), "--episodes", "2", "--length", "6", "--out", str(tmp_path)]
     (run,) = json.loads(runner.invoke(app, [*args, "--json"]).stdout)["runs"]

@@ -357,22 +357,17 @@ class Comparison:
 
 
 def compare_to_imitation(results: list[RunResult], per_minute: bool = False) -> list[Comparison]:
-    """Each damage-min and damage-max run among ``results`` against the first imitation-only one
-    (``control`` "none"), per fighter, ordered by fighter, then as the runs are given; empty
-    without an imitation-only run. The results must come from one :func:`evaluate_runs` call
-    (the same starts), since episodes are paired.
+    """Each damage-min and damage-max run among ``results`` against each imitation-only one
+    (``control`` "none"), per fighter, ordered by fighter, then as the runs are given, then by
+    baseline; empty without an imitation-only run. The results must come from one
+    :func:`evaluate_runs` call (the same starts), since episodes are paired.
 
     P is :func:`paired_bootstrap_below` on the per-episode sums; ``per_minute`` compares the
     damage per minute on their feet instead (sum over episodes / their summed lengths), which
     does not credit a run for falling sooner; it is not the paper's measure.
     """
-    base = next((r for r in results if r.control == "none"), None)
-    if base is None:
-        return []
-    controls = [r for r in results if r.control in ("damage-min", "damage-max")]
-
-    def per_episode(r: RunResult, measure: str) -> np.ndarray:
-        return np.asarray(getattr(r, f"{measure}_per_episode"), dtype=float)
+    bases = [r for r in results if r.control == "none"]
+    controls = [r for r in results if r.control in CONTROL_MEASURES]
 
     def steps(r: RunResult) -> np.ndarray | None:
         return np.asarray(r.steps_per_episode, dtype=float) if per_minute else None
@@ -380,26 +375,122 @@ def compare_to_imitation(results: list[RunResult], per_minute: bool = False) -> 
     def shown(r: RunResult, measure: str, fighter: int) -> float:
         if not per_minute:
             return float(getattr(r, measure)[fighter])
-        return float(per_episode(r, measure)[:, fighter].sum() / np.sum(r.steps_per_episode) * POLICY_HZ * 60)
+        return float(_per_episode(r, measure)[:, fighter].sum() / np.sum(r.steps_per_episode) * POLICY_HZ * 60)
 
     out = []
     for fighter in range(2):
         for r in controls:
-            if len(r.steps_per_episode) != len(base.steps_per_episode):
-                raise ReportError(f"{r.run} and {base.run} were evaluated on different episodes")
-            if r.control == "damage-min":  # below the baseline
-                measure, a, b, a_steps, b_steps = "received", r, base, steps(r), steps(base)
-            else:  # above it: the baseline below the run
-                measure, a, b, a_steps, b_steps = "dealt", base, r, steps(base), steps(r)
-            p = paired_bootstrap_below(per_episode(a, measure)[:, fighter], per_episode(b, measure)[:, fighter],
-                                       a_steps=a_steps, b_steps=b_steps)
-            ceiling = None
-            if measure == "received":
-                ceiling = paired_bootstrap_below(np.zeros(len(base.steps_per_episode)),
-                                                 per_episode(base, measure)[:, fighter], a_steps=a_steps,
-                                                 b_steps=b_steps)
-            out.append(Comparison(r.run, r.control, fighter, measure, shown(r, measure, fighter),
-                                  shown(base, measure, fighter), base.run, p, ceiling, per_minute))
+            measure = CONTROL_MEASURES[r.control]
+            for base in bases:
+                _check_paired([r, base])
+                if measure == "received":  # below the baseline
+                    a, b = r, base
+                else:  # above it: the baseline below the run
+                    a, b = base, r
+                p = paired_bootstrap_below(_per_episode(a, measure)[:, fighter], _per_episode(b, measure)[:, fighter],
+                                           a_steps=steps(a), b_steps=steps(b))
+                ceiling = None
+                if measure == "received":
+                    ceiling = paired_bootstrap_below(np.zeros(len(base.steps_per_episode)),
+                                                     _per_episode(base, measure)[:, fighter], a_steps=steps(r),
+                                                     b_steps=steps(base))
+                out.append(Comparison(r.run, r.control, fighter, measure, shown(r, measure, fighter),
+                                      shown(base, measure, fighter), base.run, p, ceiling, per_minute))
+    return out
+
+
+#: What each control reward should change, read as the paper reads its Table 1.
+CONTROL_MEASURES = {"damage-min": "received", "damage-max": "dealt"}
+
+
+def _per_episode(r: RunResult, measure: str) -> np.ndarray:
+    return np.asarray(getattr(r, f"{measure}_per_episode"), dtype=float)
+
+
+def _check_paired(results: list[RunResult]) -> None:
+    first = results[0]
+    for r in results[1:]:
+        if len(r.steps_per_episode) != len(first.steps_per_episode):
+            raise ReportError(f"{r.run} and {first.run} were evaluated on different episodes")
+
+
+def pooled_bootstrap_below(a_runs: list[np.ndarray], b_runs: list[np.ndarray], resamples: int = 2000,
+                           seed: int = 0) -> float:
+    """Share of bootstrap resamples in which group a's pooled mean is below group b's, for
+    per-episode sums (E,) of several training samples (runs) per group on shared starts.
+
+    Each resample draws the episode indices i_1..i_E once (shared by every run, so the starts
+    stay paired), and then, within each group separately, as many runs as it has, with
+    replacement; a group's pooled mean is the mean over its drawn runs of their means over the
+    drawn episodes. So P near 1 says a is below b beyond both the choice of starts and which
+    training samples were drawn. With two or three runs per group the run level can only
+    reshuffle the samples there are: it shows a spread between them, not the whole of it.
+    """
+    a = np.asarray(a_runs, dtype=float)
+    b = np.asarray(b_runs, dtype=float)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or 0 in a.shape or 0 in b.shape:
+        raise ReportError(f"need (runs, episodes) series on the same episodes, got shapes {a.shape} and {b.shape}")
+    rng = np.random.default_rng(seed)
+    episodes = rng.integers(0, a.shape[1], size=(resamples, a.shape[1]))
+    a_pick = rng.integers(0, len(a), size=(resamples, len(a)))
+    b_pick = rng.integers(0, len(b), size=(resamples, len(b)))
+    rows = np.arange(resamples)[:, None]
+
+    def pooled(x: np.ndarray, pick: np.ndarray) -> np.ndarray:
+        run_means = x[:, episodes].mean(-1).T  # (resamples, runs): each run's mean over the drawn episodes
+        return run_means[rows, pick].mean(1)
+
+    return float((pooled(a, a_pick) < pooled(b, b_pick)).mean())
+
+
+@dataclass(frozen=True)
+class PooledComparison:
+    """One fighter of all the runs trained with one control reward against all the
+    imitation-only ones, as groups of training samples (:func:`pooled_bootstrap_below`)."""
+
+    control: str
+    fighter: int
+    measure: str
+    #: the mean over the group's runs of their per-episode means
+    value: float
+    baseline: float
+    runs: list[str]
+    baseline_runs: list[str]
+    p: float
+
+    @property
+    def held(self) -> bool:
+        return self.value < self.baseline if self.measure == "received" else self.value > self.baseline
+
+    def describe(self) -> str:
+        """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8 (3 runs vs 2)``."""
+        sign = "<" if self.measure == "received" else ">"
+        runs = f"{len(self.runs)} run{'s' if len(self.runs) > 1 else ''}"
+        return (f"fighter {self.fighter}: {self.control} {self.measure} {self.value:.1f} {sign} imitation "
+                f"{self.baseline:.1f} ({runs} vs {len(self.baseline_runs)})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "held": self.held}
+
+
+def compare_pooled(results: list[RunResult]) -> list[PooledComparison]:
+    """Per control reward and fighter, its runs pooled against the imitation-only runs pooled,
+    where one of the two groups holds several training samples (else the pair is one of
+    :func:`compare_to_imitation`'s); ordered by fighter, then control. The results must come
+    from one :func:`evaluate_runs` call (the same starts)."""
+    bases = [r for r in results if r.control == "none"]
+    out = []
+    for fighter in range(2):
+        for control, measure in CONTROL_MEASURES.items():
+            group = [r for r in results if r.control == control]
+            if not bases or not group or len(bases) + len(group) < 3:
+                continue
+            _check_paired(bases + group)
+            series = [[_per_episode(r, measure)[:, fighter] for r in g] for g in (group, bases)]
+            low, high = series if measure == "received" else series[::-1]
+            means = [float(np.mean([s.mean() for s in g])) for g in series]
+            out.append(PooledComparison(control, fighter, measure, means[0], means[1], [r.run for r in group],
+                                        [r.run for r in bases], pooled_bootstrap_below(low, high)))
     return out
 
 
