@@ -91,16 +91,16 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 from maaip.data.takes import atomic_path
+from maaip.errors import MaaipError
 from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_to_imitation,
                                  evaluate_runs, parse_separation, random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
-from maaip.rl.config import ConfigError, cpu_preset, load_toml
+from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
-from maaip.rl.launch import build_continuation
+from maaip.rl.launch import build_continuation, continuation_config
 from maaip.rl.trainer import Trainer, resolve_resume
 
 CONTROLS = ("none", "damage-min", "damage-max")
@@ -464,8 +464,8 @@ def main() -> None:
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
         for control, options in options_of.items():  # refuse bad reward flags before any training
             try:
-                replace(config, reward=replace(config.reward, control=control, **(options or {}))).validate()
-            except ConfigError as err:
+                continuation_config(config, args.iterations, control, args.extra, reward_options=options)
+            except MaaipError as err:
                 parser.error(str(err))
         if args.continuation_seed is not None:
             print(f"continuations: fresh random streams from seed {args.continuation_seed}")

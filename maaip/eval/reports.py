@@ -318,6 +318,12 @@ def paired_bootstrap_below(a: np.ndarray, b: np.ndarray, resamples: int = 2000, 
     return float((a[idx].sum(1) / a_steps[idx].sum(1) < b[idx].sum(1) / b_steps[idx].sum(1)).mean())
 
 
+def went_the_papers_way(measure: str, value: float, baseline: float) -> bool:
+    """Damage received ("received", damage-min) below the imitation-only baseline, or damage
+    dealt ("dealt", damage-max) above it."""
+    return value < baseline if measure == "received" else value > baseline
+
+
 @dataclass(frozen=True)
 class Comparison:
     """One fighter of a damage-min or damage-max run against the imitation-only run evaluated on
@@ -343,7 +349,7 @@ class Comparison:
     @property
     def held(self) -> bool:
         """Whether the means went the paper's way."""
-        return self.value < self.baseline if self.measure == "received" else self.value > self.baseline
+        return went_the_papers_way(self.measure, self.value, self.baseline)
 
     def describe(self) -> str:
         """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8``."""
@@ -460,7 +466,7 @@ class PooledComparison:
 
     @property
     def held(self) -> bool:
-        return self.value < self.baseline if self.measure == "received" else self.value > self.baseline
+        return went_the_papers_way(self.measure, self.value, self.baseline)
 
     def describe(self) -> str:
         """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8 (3 runs vs 2)``."""
