@@ -465,8 +465,8 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
             console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({Path(c.run).name or c.run}{against}, "
                           f"P {c.p:.3f}{ceiling})", highlight=False)
     if pooled:
-        console.print("pooled over training samples (all runs of a control reward against all imitation-only "
-                      "ones); P: bootstrap over the runs and the episodes:", highlight=False)
+        console.print("pooled over training samples (the runs of one control reward and recipe against the "
+                      "imitation-only ones); P: bootstrap over the runs and the episodes:", highlight=False)
         for c in pooled:
             console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  (P {c.p:.3f})", highlight=False)
     if not heading:

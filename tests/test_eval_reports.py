@@ -172,6 +172,8 @@ def test_damage_report_with_two_imitation_runs_compares_with_both_and_pools(runs
     assert (f0["control"], f0["runs"], f0["baseline_runs"]) == ("damage-min", [str(runs["damage-min"])],
                                                                 [str(runs["none"]), str(twin)])
     assert f1["value"] == report["runs"][2]["received"][1] and 0.0 <= f1["p"] <= 1.0
+    assert report["runs"][2]["recipe"] == f1["recipe"] and f1["recipe"]["damage_scale"] > 0.0
+    assert report["runs"][0]["recipe"] == report["runs"][1]["recipe"] == f1["baseline_recipe"]
     table = runner.invoke(app, args)
     assert table.exit_code == 0, table.output
     text = " ".join(table.output.split())
@@ -222,6 +224,30 @@ def test_pooled_comparisons_group_the_runs_by_control_reward() -> None:
     assert low.held and 0.0 < low.p < 1.0  # min-b above both twins: not beyond which samples were drawn
     assert high.measure == "dealt" and high.held and high.p == 1.0 and high.describe().endswith("(1 run vs 2)")
     assert compare_pooled([twins[0], mins[0]]) == []  # one of each: that is compare_to_imitation's pair
+
+
+def test_pooled_comparisons_never_pool_two_recipes_of_one_reward() -> None:
+    from maaip.eval.reports import compare_pooled
+    from test_bench_damage import result
+
+    def run(control: str, name: str, value: float, **recipe: float):
+        return replace(result(control, np.full((20, 2), value)), run=name, recipe=recipe)
+
+    twins = [run("none", f"twin-{k}", 5.0, w_motion=0.2) for k in "ab"]
+    steep = [run("damage-min", f"steep-{k}", 1.0, damage_scale=0.05) for k in "ab"]
+    soft = run("damage-min", "soft", 9.0, damage_scale=0.005)
+    pooled = [c for c in compare_pooled([*twins, steep[0], soft, steep[1]]) if c.fighter == 0]
+    assert [(c.runs, c.distinction) for c in pooled] == [(["steep-a", "steep-b"], "damage_scale 0.05"),
+                                                        (["soft"], "damage_scale 0.005")]
+    assert pooled[0].held and pooled[0].p == 1.0 and not pooled[1].held  # pooled together: 3.7, "below"
+    assert pooled[0].recipe == {"damage_scale": 0.05} and pooled[0].baseline_distinction == ""
+    assert pooled[0].describe().startswith("fighter 0: damage-min [damage_scale 0.05] received 1.0 < imitation 5.0")
+    # Imitation-only runs of two recipes are two baselines; a setting one recipe lacks reads "-".
+    other = run("none", "twin-c", 5.0, w_motion=0.5, w_interaction=0.5)
+    groups = [(c.baseline_runs, c.baseline_distinction) for c in compare_pooled([*twins, other, *steep])
+              if c.fighter == 0]
+    assert groups == [(["twin-a", "twin-b"], "w_interaction -, w_motion 0.2"),
+                      (["twin-c"], "w_interaction 0.5, w_motion 0.5")]
 
 
 def test_damage_table_says_when_no_fighter_touched_the_other(runs, tmp_path) -> None:

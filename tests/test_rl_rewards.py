@@ -86,6 +86,26 @@ def test_keep_away_term_pays_only_while_the_pelvis_is_up_with_a_min_height() -> 
     assert damage_min_control(upright, received, next_obs)[0].tolist() == pytest.approx([1.0, 0.5])
 
 
+def test_reward_recipe_holds_what_shapes_the_reward_and_nothing_inert() -> None:
+    base = cpu_preset()
+    imitation = base.reward_recipe()
+    assert imitation == {"w_motion": base.reward.w_motion, "w_interaction": base.reward.w_interaction}
+    # A damage-min run's recipe ignores damage-max's approach options and the imitation-only weights.
+    def damage_min(**options):
+        return replace(base, reward=replace(base.reward, control="damage-min", **options)).reward_recipe()
+
+    paper = damage_min()
+    assert paper["keep_away_weight"] == 0.0 and "keep_away_reach" not in paper and "approach_weight" not in paper
+    assert paper["w_control"] == base.reward.w_control and paper["control_ramp"] == base.schedule.control_ramp
+    assert damage_min(approach_weight=0.5, approach_speed=2.0, w_motion=0.9, keep_away_reach=3.0) == paper
+    assert damage_min(damage_scale=0.05) != paper
+    keep = damage_min(keep_away_weight=0.5, keep_away_min_height=0.8)
+    assert keep["keep_away_min_height"] == 0.8 and keep["keep_away_reach"] == base.reward.keep_away_reach
+    ramp = replace(base, reward=replace(base.reward, control="damage-min"),
+                   schedule=replace(base.schedule, control_ramp=7))
+    assert ramp.reward_recipe() == {**paper, "control_ramp": 7}
+
+
 def test_heading_reward_and_frames() -> None:
     d = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
     v = np.array([[1.5, 0.0, 0.3], [0.5, 2.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 0.0]])

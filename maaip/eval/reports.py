@@ -32,7 +32,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +99,9 @@ class RunResult:
     heading_return: list[float] | None = None
     heading_return_std: list[float] | None = None
     iteration: int = 0
+    #: the settings that shaped the run's reward (:meth:`maaip.rl.config.TrainConfig.reward_recipe`):
+    #: runs of one control and one recipe are training samples of one reward
+    recipe: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {**{k: v for k, v in asdict(self).items() if v is not None}, "bout_steps": self.bout_steps}
@@ -277,6 +280,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
             dealt=dealt.mean(0).tolist(), dealt_std=dealt.std(0).tolist(),
             dealt_by_hands=sums["dealt_by_hands"].mean(0).tolist(),
             falls=sums["falls"].sum(0).astype(int).tolist(), iteration=policy.iteration,
+            recipe=policy.config.reward_recipe(),
             episodes_hit=(received > 0.0).sum(0).astype(int).tolist(),
             distance_m=float(sums["distance"].mean()), closest_m=float(sums["closest"].mean()),
             received_per_episode=received.tolist(), dealt_per_episode=dealt.tolist(),
@@ -451,8 +455,9 @@ def pooled_bootstrap_below(a_runs: list[np.ndarray], b_runs: list[np.ndarray], r
 
 @dataclass(frozen=True)
 class PooledComparison:
-    """One fighter of all the runs trained with one control reward against all the
-    imitation-only ones, as groups of training samples (:func:`pooled_bootstrap_below`)."""
+    """One fighter of all the runs trained with one control reward (one recipe of it) against
+    all the imitation-only ones (of one recipe), as groups of training samples
+    (:func:`pooled_bootstrap_below`)."""
 
     control: str
     fighter: int
@@ -463,40 +468,70 @@ class PooledComparison:
     runs: list[str]
     baseline_runs: list[str]
     p: float
+    #: the two groups' recipes (:meth:`maaip.rl.config.TrainConfig.reward_recipe`)
+    recipe: dict[str, float] = field(default_factory=dict)
+    baseline_recipe: dict[str, float] = field(default_factory=dict)
+    #: the recipe settings that set each group apart from the other groups of its control in
+    #: the report, e.g. ``"damage_scale 0.05"``; empty where the report holds one recipe of it
+    distinction: str = ""
+    baseline_distinction: str = ""
 
     @property
     def held(self) -> bool:
         return went_the_papers_way(self.measure, self.value, self.baseline)
 
     def describe(self) -> str:
-        """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8 (3 runs vs 2)``."""
+        """E.g. ``fighter 0: damage-min received 131.5 < imitation 256.8 (3 runs vs 2)``, with
+        each side's distinction in brackets where the report holds several recipes of it."""
         sign = "<" if self.measure == "received" else ">"
         runs = f"{len(self.runs)} run{'s' if len(self.runs) > 1 else ''}"
-        return (f"fighter {self.fighter}: {self.control} {self.measure} {self.value:.1f} {sign} imitation "
+        group = self.control + (f" [{self.distinction}]" if self.distinction else "")
+        base = "imitation" + (f" [{self.baseline_distinction}]" if self.baseline_distinction else "")
+        return (f"fighter {self.fighter}: {group} {self.measure} {self.value:.1f} {sign} {base} "
                 f"{self.baseline:.1f} ({runs} vs {len(self.baseline_runs)})")
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "held": self.held}
 
 
+def recipe_groups(results: list[RunResult]) -> list[tuple[list[RunResult], str]]:
+    """The runs of one control reward (all of ``results`` share it) grouped by recipe, in order
+    of first appearance, each with its distinction: the settings whose values differ between the
+    groups (``"damage_scale 0.05, keep_away_weight 0.5"``; a setting a recipe lacks reads "-"),
+    empty where there is one group."""
+    groups: dict[tuple, list[RunResult]] = {}
+    for r in results:
+        groups.setdefault(tuple(sorted(r.recipe.items())), []).append(r)
+    recipes = [dict(key) for key in groups]
+    keys = sorted({k for recipe in recipes for k in recipe})
+    differing = [k for k in keys if len({recipe.get(k) for recipe in recipes}) > 1]
+    return [(group, ", ".join(f"{k} {recipe[k]:g}" if k in recipe else f"{k} -" for k in differing))
+            for group, recipe in zip(groups.values(), recipes)]
+
+
 def compare_pooled(results: list[RunResult]) -> list[PooledComparison]:
-    """Per control reward and fighter, its runs pooled against the imitation-only runs pooled,
-    where one of the two groups holds several training samples (else the pair is one of
-    :func:`compare_to_imitation`'s); ordered by fighter, then control. The results must come
-    from one :func:`evaluate_runs` call (the same starts)."""
-    bases = [r for r in results if r.control == "none"]
+    """Per control reward, recipe and fighter, its runs pooled against the imitation-only runs
+    of each recipe pooled, where one of the two groups holds several training samples (else the
+    pair is one of :func:`compare_to_imitation`'s); ordered by fighter, control, then recipe.
+    Runs of one control trained under different recipes (e.g. two damage scales) are different
+    rewards, not samples of one, and are never pooled together. The results must come from one
+    :func:`evaluate_runs` call (the same starts)."""
+    bases = recipe_groups([r for r in results if r.control == "none"])
     out = []
     for fighter in range(2):
         for control, measure in CONTROL_MEASURES.items():
-            group = [r for r in results if r.control == control]
-            if not bases or not group or len(bases) + len(group) < 3:
-                continue
-            _check_paired(bases + group)
-            series = [[_per_episode(r, measure)[:, fighter] for r in g] for g in (group, bases)]
-            low, high = series if measure == "received" else series[::-1]
-            means = [float(np.mean([s.mean() for s in g])) for g in series]
-            out.append(PooledComparison(control, fighter, measure, means[0], means[1], [r.run for r in group],
-                                        [r.run for r in bases], pooled_bootstrap_below(low, high)))
+            for group, distinction in recipe_groups([r for r in results if r.control == control]):
+                for base, base_distinction in bases:
+                    if len(base) + len(group) < 3:
+                        continue
+                    _check_paired(base + group)
+                    series = [[_per_episode(r, measure)[:, fighter] for r in g] for g in (group, base)]
+                    low, high = series if measure == "received" else series[::-1]
+                    means = [float(np.mean([s.mean() for s in g])) for g in series]
+                    out.append(PooledComparison(
+                        control, fighter, measure, means[0], means[1], [r.run for r in group],
+                        [r.run for r in base], pooled_bootstrap_below(low, high), group[0].recipe,
+                        base[0].recipe, distinction, base_distinction))
     return out
 
 

@@ -226,6 +226,36 @@ class TrainConfig:
             return r.w_motion, r.w_interaction, 0.0
         return r.w_motion_control, r.w_interaction_control, r.w_control
 
+    def reward_recipe(self) -> dict[str, float]:
+        """The settings that shape the configured control's reward, and nothing else: its target
+        weights, the options its terms read (an approach or keep-away term's only while its weight
+        is > 0) and, with a control reward, when it switches on and ramps in. Two runs with equal
+        recipes differ only in their random streams (or their training's length): training samples
+        of one reward, which a report may pool; other settings (e.g. damage-max's approach options
+        in a damage-min run) cannot change the reward and are left out."""
+        r, s = self.reward, self.schedule
+        w_motion, w_interaction, w_control = self.weights()
+        recipe: dict[str, float] = {"w_motion": w_motion, "w_interaction": w_interaction}
+        if r.control == "none":
+            return recipe
+        recipe.update(w_control=w_control, control_start=s.control_start, control_ramp=s.control_ramp)
+        if r.control == "heading":
+            recipe.update(heading_speed=r.heading_speed, heading_error_scale=r.heading_error_scale,
+                          heading_resample_steps=r.heading_resample_steps)
+            return recipe
+        recipe["damage_scale"] = r.damage_scale
+        if r.control == "damage-max":
+            recipe["approach_weight"] = r.approach_weight
+            if r.approach_weight > 0.0:
+                recipe.update(approach_speed=r.approach_speed, approach_error_scale=r.approach_error_scale,
+                              approach_reach=r.approach_reach)
+        else:
+            recipe["keep_away_weight"] = r.keep_away_weight
+            if r.keep_away_weight > 0.0:
+                recipe.update(keep_away_reach=r.keep_away_reach, keep_away_error_scale=r.keep_away_error_scale,
+                              keep_away_min_height=r.keep_away_min_height)
+        return recipe
+
 
 def paper_preset() -> TrainConfig:
     """The paper's networks and AMP-family defaults (2048 envs x 2 fighters); meant for a GPU."""
