@@ -75,6 +75,14 @@ the rewards are the source runs').
 (:meth:`maaip.rl.trainer.Trainer.reseed`; all three alike, so they still differ only in their
 rewards): another training sample of the same comparison from the same imitation checkpoint.
 
+``--samples K`` trains K training samples of the three continuations, sample k's streams drawn
+from the continuation seed (or 0) + k (sample 0: as without ``--samples``; sample k's runs in
+``WORK/sample<k>``): two samples of one recipe differ more than the starts do, so one sample's
+figure says little about the reward. Each sample's four comparisons are printed, and the figure
+pools the samples (:func:`maaip.eval.reports.compare_pooled`: each reward's K runs against the K
+imitation-only runs, a bootstrap over the runs and the episodes); the per-minute lines and
+``--course`` are for one sample. ``--evaluate-only`` finds the samples in ``--work``.
+
 ``--imitation-run DIR`` skips the shared run and continues an existing imitation-only run (its
 datasets as its checkpoint names them, unless given); ``--evaluate-only --work DIR`` trains
 nothing and evaluates the continuations of an earlier run again (e.g. with more episodes or
@@ -95,7 +103,8 @@ from pathlib import Path
 
 from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError
-from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_to_imitation,
+from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_pooled,
+                                 compare_to_imitation,
                                  evaluate_runs, parse_separation, random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
@@ -128,17 +137,19 @@ def progress_printer(label: str, every: int):
     return show
 
 
-def print_table(results: list[RunResult]) -> None:
+def print_table(results: list[RunResult], labels: list[str] | None = None) -> None:
     r0 = results[0]
+    labels = labels or [r.control for r in results]
     print(f"\nMean cumulative damage (N) per episode, {r0.episodes} seeded episodes x up to {r0.length} steps "
           f"from {r0.starts} (mean ± std; {r0.episode_rule})")
-    header = f"{'control':<12}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
+    width = max(12, *(len(label) + 2 for label in labels))
+    header = f"{'control':<{width}}" + "".join(f"{h:>20}" for h in ("f0 received", "f1 received", "f0 dealt", "f1 dealt")) \
         + f"{'hands f0/f1':>13}{'hit f0/f1':>12}{'falls f0/f1':>14}{'apart m':>12}{'steps':>7}"
     print(header)
-    for r in results:
+    for r, label in zip(results, labels):
         cells = [f"{m:.1f} ± {s:.1f}" for m, s in zip(r.received + r.dealt, r.received_std + r.dealt_std)]
         hit, hands = r.episodes_hit, r.hands_share
-        print(f"{r.control:<12}" + "".join(f"{c:>20}" for c in cells) + f"{hands[0]:>8.2f}/{hands[1]:<4.2f}"
+        print(f"{label:<{width}}" + "".join(f"{c:>20}" for c in cells) + f"{hands[0]:>8.2f}/{hands[1]:<4.2f}"
               f"{hit[0]:>7}/{hit[1]:<4}{r.falls[0]:>9}/{r.falls[1]:<4}{r.distance_m:>6.2f}/{r.closest_m:.2f}"
               f"{r.bout_steps:>7.0f}")
     print("(hands: share of the damage dealt that the hands dealt; hit: episodes in which the fighter "
@@ -222,26 +233,56 @@ def evaluate_course(runs: list[Path], every: int, episodes: int, length: int, se
                                    "course": rows}, indent=1))
 
 
-def train_continuations(work: Path, timings: dict[str, float],
-                        build: Callable[[str, Path], Trainer]) -> list[Path]:
-    """Train ``build(control, work / "cont-<control>")`` for each control in turn (one process at
-    a time); their wall times go into ``timings``."""
-    runs = []
-    for control in CONTROLS:
-        t = time.perf_counter()
-        run = work / f"cont-{control}"
-        build(control, run).train()
-        timings[control] = time.perf_counter() - t
-        runs.append(run)
-    return runs
+def sample_folder(work: Path, sample: int) -> Path:
+    """Where training sample ``sample``'s three continuations lie: sample 0's in ``work`` itself
+    (as with one sample), sample k's in ``work/sample<k>``."""
+    return work if sample == 0 else work / f"sample{sample}"
 
 
-def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, timings: dict[str, float]) -> None:
-    """Evaluate the three continuations on shared starts (``args``' episodes, length, seed, starts,
-    separation and fall rule), write the table to ``args.out`` (default ``work/reports``), print it and the figure
-    (after the course at every ``args.course``-th iteration's snapshot, when it is > 0)."""
+def sample_seeds(first: int | None, samples: int) -> list[int | None]:
+    """The random streams of each training sample: sample 0's from ``--continuation-seed``
+    (None: the checkpoint's own), sample k's from that seed (or 0) + k."""
+    return [first] + [(first or 0) + k for k in range(1, samples)]
+
+
+def saved_samples(work: Path) -> list[list[Path]]:
+    """The continuations an earlier bench run left in ``work``, per training sample (sample 0's
+    folders whether or not they are there, so that a missing one is named)."""
+    samples = [[work / f"cont-{c}" for c in CONTROLS]]
+    while sample_folder(work, len(samples)).is_dir():
+        samples.append([sample_folder(work, len(samples)) / f"cont-{c}" for c in CONTROLS])
+    return samples
+
+
+def train_continuations(work: Path, timings: dict[str, float], seeds: list[int | None],
+                        build: Callable[[str, Path, int | None], Trainer]) -> list[list[Path]]:
+    """Per training sample k (one per seed in ``seeds``), train ``build(control, folder /
+    "cont-<control>", seeds[k])`` for each control in turn (one process at a time; ``folder``:
+    :func:`sample_folder`); their wall times go into ``timings``. Returns the runs per sample."""
+    samples = []
+    for k, seed in enumerate(seeds):
+        runs = []
+        for control in CONTROLS:
+            t = time.perf_counter()
+            run = sample_folder(work, k) / f"cont-{control}"
+            build(control, run, seed).train()
+            timings[control if len(seeds) == 1 else f"{control} s{k}"] = time.perf_counter() - t
+            runs.append(run)
+        samples.append(runs)
+    return samples
+
+
+def evaluate_and_report(samples: list[list[Path]], args: argparse.Namespace, work: Path,
+                        timings: dict[str, float]) -> None:
+    """Evaluate the continuations (per training sample the three) on shared starts (``args``'
+    episodes, length, seed, starts, separation and fall rule), write the table to ``args.out``
+    (default ``work/reports``), print it and the figure (after the course at every
+    ``args.course``-th iteration's snapshot, when it is > 0; one sample only). With several
+    samples, each sample's comparisons are printed and the figure pools them
+    (:func:`maaip.eval.reports.compare_pooled`)."""
     episodes, length, seed, course, on_fall = args.episodes, args.length, args.seed, args.course, args.on_fall
     out = args.out or work / "reports"
+    runs = [run for sample in samples for run in sample]
     starts = training_starts(runs[0]) if args.reference_starts else None
     if course:
         t = time.perf_counter()
@@ -253,21 +294,32 @@ def evaluate_and_report(runs: list[Path], args: argparse.Namespace, work: Path, 
     timings["evaluation"] = time.perf_counter() - t
     print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
     files = write_damage_report(results, out)
-    print_table(results)
+    several = len(samples) > 1
+    print_table(results, [f"{r.control} s{k // len(CONTROLS)}" for k, r in enumerate(results)] if several else None)
     print("wrote " + ", ".join(str(p) for p in files.paths()))
-    if on_fall == "end":  # where falls restart, every episode is as long, and rates say nothing more
+    per_sample = [results[k:k + len(CONTROLS)] for k in range(0, len(results), len(CONTROLS))]
+    if on_fall == "end" and not several:  # where falls restart, every episode is as long, and rates say nothing more
         rates = direction(results, per_minute=True)
         print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
               "sooner has less time to be hit):")
         print_checks(rates)
         print(f"  {sum(c.held for c in rates)}/4 hold, {sum(c.p >= 0.95 for c in rates)}/4 with P >= 0.95")
-    print(f"per episode (the paper's measure; {results[0].episode_rule}):")
-    checks = direction(results)
-    print_checks(checks)
+    for k, sample in enumerate(per_sample):
+        print(f"per episode (the paper's measure; {results[0].episode_rule})" +
+              (f", training sample {k} ({sample_folder(work, k)}):" if several else ":"))
+        checks = direction(sample)
+        print_checks(checks)
+    if several:
+        checks = compare_pooled(results)
+        print(f"pooled over the {len(samples)} training samples (each reward's runs against the imitation-only "
+              "runs; P: bootstrap over the runs and the episodes):")
+        for c in checks:
+            print(f"  {'yes' if c.held else 'NO '}  {c.describe()}  (bootstrap P {c.p:.3f})")
     held = sum(c.held for c in checks)
     sure = sum(c.p >= 0.95 for c in checks)
-    print(f"paper's direction (damage-min < imitation < damage-max): {held}/4 comparisons hold, "
-          f"{sure}/4 with bootstrap P >= 0.95 ({'holds for both fighters' if sure == 4 else 'does not hold'})")
+    print(f"paper's direction (damage-min < imitation < damage-max){' pooled' if several else ''}: {held}/4 "
+          f"comparisons hold, {sure}/4 with bootstrap P >= 0.95 "
+          f"({'holds for both fighters' if sure == 4 else 'does not hold'})")
 
 
 def weights(text: str) -> tuple[float, float, float]:
@@ -333,6 +385,9 @@ def main() -> None:
     parser.add_argument("--continuation-seed", type=int, default=None, metavar="S",
                         help="the continuations draw fresh random streams from S (another training sample from "
                              "the same checkpoint; default: they continue the checkpoint's own streams)")
+    parser.add_argument("--samples", type=int, default=1, metavar="K",
+                        help="train K training samples of the three continuations (sample k's streams from the "
+                             "continuation seed, or 0, + k) and pool them in the figure")
     parser.add_argument("--episodes", type=int, default=256,
                         help="seeded evaluation episodes per run (the paper: 32; see above for why more)")
     parser.add_argument("--length", type=int, default=1200)
@@ -362,14 +417,20 @@ def main() -> None:
     interval = cpu_preset().run.checkpoint_every  # an --imitation-run's own is checked below
     if args.course < 0 or (args.imitation_run is None and args.course % interval):
         parser.error(f"--course must be a multiple of the checkpoint interval ({interval}), got {args.course}")
+    if args.samples < 1:
+        parser.error(f"--samples must be >= 1, got {args.samples}")
+    if args.samples > 1 and args.course:
+        parser.error("--course follows one training sample: drop it or --samples")
+    if args.samples > 1 and (args.evaluate_only or args.from_continuations is not None):
+        parser.error("--evaluate-only and --from-continuations take the samples an earlier run left: drop --samples")
     if args.evaluate_only:
         if args.work is None:
             parser.error("--evaluate-only needs --work, the folder of an earlier bench run")
-        runs = [args.work / f"cont-{control}" for control in CONTROLS]
-        missing = [str(r) for r in runs if not r.is_dir()]
+        samples = saved_samples(args.work)
+        missing = [str(r) for runs in samples for r in runs if not r.is_dir()]
         if missing:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
-        evaluate_and_report(runs, args, args.work, {})
+        evaluate_and_report(samples, args, args.work, {})
         return
     if args.from_continuations is not None:
         if args.work is None:
@@ -389,11 +450,11 @@ def main() -> None:
                          f"{args.from_continuations}; drop {', '.join(given)}")
         timings: dict[str, float] = {}
         # Ramp 0: the control reward is already at full weight in the source.
-        runs = train_continuations(args.work, timings, lambda control, run: build_continuation(
-            args.from_continuations / f"cont-{control}", run, control, args.extra, control_ramp=0,
-            keep_every=args.course or None, episode_steps=args.episode_steps, seed=args.continuation_seed,
-            progress=progress_printer(control, args.print_every)))
-        evaluate_and_report(runs, args, args.work, timings)
+        samples = train_continuations(args.work, timings, [args.continuation_seed], lambda control, run, seed: (
+            build_continuation(args.from_continuations / f"cont-{control}", run, control, args.extra, control_ramp=0,
+                               keep_every=args.course or None, episode_steps=args.episode_steps, seed=seed,
+                               progress=progress_printer(control, args.print_every))))
+        evaluate_and_report(samples, args, args.work, timings)
         return
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -429,7 +490,7 @@ def main() -> None:
             if source["config"]["reward"]["control"] != "none":
                 parser.error(f"{imitation} was trained with control {source['config']['reward']['control']!r}, "
                              "not imitation only")
-            print(f"continuing {imitation} (iteration {source['iteration']}): 3 continuations x {args.extra} "
+            print(f"continuing {imitation} (iteration {source['iteration']}): {3 * args.samples} continuations x {args.extra} "
                   f"(control ramp {ramp})", flush=True)
             interval = source["config"]["run"]["checkpoint_every"]
             del source
@@ -438,7 +499,7 @@ def main() -> None:
                              f"got {args.course}")
         else:
             print(f"cpu preset, {config.run.n_envs} envs x horizon {config.run.horizon}; imitation run "
-                  f"{args.iterations} iterations, then 3 continuations x {args.extra} (control ramp {ramp})", flush=True)
+                  f"{args.iterations} iterations, then {3 * args.samples} continuations x {args.extra} (control ramp {ramp})", flush=True)
             t = time.perf_counter()
             imitation = work / "imitation"
             Trainer(config, demos, imitation, progress=progress_printer("imitation", args.print_every)).train()
@@ -467,17 +528,21 @@ def main() -> None:
                 continuation_config(config, args.iterations, control, args.extra, reward_options=options)
             except MaaipError as err:
                 parser.error(str(err))
-        if args.continuation_seed is not None:
+        seeds = sample_seeds(args.continuation_seed, args.samples)
+        if args.samples > 1:
+            print(f"{args.samples} training samples, random streams " + ", ".join(
+                "the checkpoint's own" if seed is None else f"from seed {seed}" for seed in seeds))
+        elif args.continuation_seed is not None:
             print(f"continuations: fresh random streams from seed {args.continuation_seed}")
         if args.interaction_statistics is not None:
             print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "
                   "first iteration")
-        runs = train_continuations(work, timings, lambda control, run: build_continuation(
+        samples = train_continuations(work, timings, seeds, lambda control, run, seed: build_continuation(
             imitation, run, control, args.extra, control_ramp=ramp, reward_options=options_of.get(control),
             keep_every=args.course or None, interaction_statistics=args.interaction_statistics,
-            episode_steps=args.episode_steps, demos=demos, seed=args.continuation_seed,
+            episode_steps=args.episode_steps, demos=demos, seed=seed,
             progress=progress_printer(control, args.print_every)))
-        evaluate_and_report(runs, args, work, timings)
+        evaluate_and_report(samples, args, work, timings)
 
 
 if __name__ == "__main__":

@@ -79,3 +79,15 @@ def test_separation_option_takes_what_the_report_takes(bench) -> None:
     assert bench.separation("0.9,1.6") == (0.9, 1.6)
     with pytest.raises(argparse.ArgumentTypeError, match="0.6 <= LO <= HI"):
         bench.separation("0.2,1.0")
+
+
+def test_training_samples_draw_their_own_streams_and_are_found_again(bench, tmp_path) -> None:
+    assert bench.sample_seeds(None, 3) == [None, 1, 2]  # sample 0: the checkpoint's own streams
+    assert bench.sample_seeds(5, 2) == [5, 6] and bench.sample_seeds(5, 1) == [5]
+    assert bench.sample_folder(tmp_path, 0) == tmp_path and bench.sample_folder(tmp_path, 2) == tmp_path / "sample2"
+    assert bench.saved_samples(tmp_path) == [[tmp_path / f"cont-{c}" for c in bench.CONTROLS]]  # named if missing
+    for k in (1, 2):
+        (tmp_path / f"sample{k}").mkdir()
+    found = bench.saved_samples(tmp_path)
+    assert [runs[0].parent for runs in found] == [tmp_path, tmp_path / "sample1", tmp_path / "sample2"]
+    assert [run.name for run in found[2]] == ["cont-none", "cont-damage-min", "cont-damage-max"]
