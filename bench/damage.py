@@ -104,8 +104,8 @@ from pathlib import Path
 from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError
 from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_pooled,
-                                 compare_to_imitation,
-                                 evaluate_runs, parse_separation, random_starts_label, write_damage_report)
+                                 compare_to_imitation, evaluate_runs, parse_separation, random_starts_label,
+                                 write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
@@ -430,6 +430,8 @@ def main() -> None:
         missing = [str(r) for runs in samples for r in runs if not r.is_dir()]
         if missing:
             parser.error(f"--evaluate-only: no continuation in {', '.join(missing)}")
+        if len(samples) > 1 and args.course:
+            parser.error(f"--course follows one training sample; {args.work} holds {len(samples)}")
         evaluate_and_report(samples, args, args.work, {})
         return
     if args.from_continuations is not None:
