@@ -103,9 +103,9 @@ from pathlib import Path
 
 from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError
-from maaip.eval.reports import (ON_FALL, Comparison, ReportError, RunResult, Starts, compare_pooled,
-                                 compare_to_imitation, evaluate_runs, parse_separation, random_starts_label,
-                                 write_damage_report)
+from maaip.eval.reports import (ON_FALL, Comparison, PooledComparison, ReportError, RunResult, Starts,
+                                 compare_pooled, compare_to_imitation, evaluate_runs, parse_separation,
+                                 random_starts_label, write_damage_report)
 from maaip.rl.checkpoint import checkpoint_dir, snapshot_iteration
 from maaip.rl.config import cpu_preset, load_toml
 from maaip.rl.demos import load_demonstrations
@@ -176,9 +176,9 @@ def direction(results: list[RunResult], per_minute: bool = False) -> list[Compar
     return compare_to_imitation([by["none"], by["damage-min"], by["damage-max"]], per_minute=per_minute)
 
 
-def print_checks(checks: list[Comparison]) -> None:
+def print_checks(checks: list[Comparison] | list[PooledComparison]) -> None:
     for c in checks:
-        ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
+        ceiling = "" if getattr(c, "ceiling", None) is None else f"; a run never hit: {c.ceiling:.3f}"
         print(f"  {'yes' if c.held else 'NO '}  {c.describe()}  (bootstrap P {c.p:.3f}{ceiling})")
 
 
@@ -295,9 +295,10 @@ def evaluate_and_report(samples: list[list[Path]], args: argparse.Namespace, wor
     print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
     files = write_damage_report(results, out)
     several = len(samples) > 1
-    print_table(results, [f"{r.control} s{k // len(CONTROLS)}" for k, r in enumerate(results)] if several else None)
-    print("wrote " + ", ".join(str(p) for p in files.paths()))
     per_sample = [results[k:k + len(CONTROLS)] for k in range(0, len(results), len(CONTROLS))]
+    print_table(results, [f"{r.control} s{k}" for k, sample in enumerate(per_sample) for r in sample]
+                if several else None)
+    print("wrote " + ", ".join(str(p) for p in files.paths()))
     if on_fall == "end" and not several:  # where falls restart, every episode is as long, and rates say nothing more
         rates = direction(results, per_minute=True)
         print("per minute on their feet (not the paper's measure; the sums are per episode, and a run that falls "
@@ -313,8 +314,7 @@ def evaluate_and_report(samples: list[list[Path]], args: argparse.Namespace, wor
         checks = compare_pooled(results)
         print(f"pooled over the {len(samples)} training samples (each reward's runs against the imitation-only "
               "runs; P: bootstrap over the runs and the episodes):")
-        for c in checks:
-            print(f"  {'yes' if c.held else 'NO '}  {c.describe()}  (bootstrap P {c.p:.3f})")
+        print_checks(checks)
     held = sum(c.held for c in checks)
     sure = sum(c.p >= 0.95 for c in checks)
     print(f"paper's direction (damage-min < imitation < damage-max){' pooled' if several else ''}: {held}/4 "
