@@ -35,7 +35,9 @@ the fighters step in), and damage-min's unless ``--keep-away-weight B`` gives a 
 to keeping the opponent beyond ``--keep-away-reach R`` m (default 1.0; not in the paper either: the
 paper's reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands),
 paid only while the fighter's pelvis is at least ``--keep-away-min-height H`` m up (default 0:
-always; leaning or falling back gains distance too). ``--damage-min-scale W`` sets damage-min's
+always; leaning or falling back gains distance too). ``--retreat-weight C`` gives a share C of
+damage-min's reward to backing off (at 0.5 m/s) while the opponent is within 1 m, the approach
+term's mirror (not in the paper). ``--damage-min-scale W`` sets damage-min's
 w in exp(-w |f|) (default: the config's 0.005, under which a fighter leaning on the other with
 15 N for a whole episode keeps 0.93 of the reward, yet piles up ~18,000 N of damage). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
@@ -363,6 +365,9 @@ def main() -> None:
     parser.add_argument("--keep-away-weight", type=float, default=0.0,
                         help="share of the damage-min reward that pays for keeping the opponent out of reach "
                              "(0: the paper's reward)")
+    parser.add_argument("--retreat-weight", type=float, default=0.0, metavar="C",
+                        help="damage-min: share C of a retreat term (back off at 0.5 m/s within 1 m of the "
+                             "opponent; not in the paper)")
     parser.add_argument("--keep-away-reach", type=float, default=None, metavar="R",
                         help="with --keep-away-weight: the distance (m, pelvis to pelvis) from which keeping away "
                              "pays in full (default: the config's 1.0)")
@@ -441,6 +446,7 @@ def main() -> None:
                         "--keep-away-weight": args.keep_away_weight != 0.0,
                         "--keep-away-reach": args.keep_away_reach is not None,
                         "--keep-away-min-height": args.keep_away_min_height is not None,
+                        "--retreat-weight": args.retreat_weight != 0.0,
                         "--damage-min-scale": args.damage_min_scale is not None,
                         "--damage-min-weights": args.damage_min_weights is not None,
                         "--control-ramp": args.control_ramp is not None,
@@ -512,6 +518,9 @@ def main() -> None:
                                 else "the paper's reward"))
         print("damage-min: " + (f"with keep-away weight {args.keep_away_weight}" if args.keep_away_weight
                                 else "the paper's reward"))
+        if args.retreat_weight:
+            options_of["damage-min"]["retreat_weight"] = args.retreat_weight
+            print(f"damage-min: with retreat weight {args.retreat_weight}")
         for key in ("keep_away_reach", "keep_away_min_height"):
             value = getattr(args, key)
             if value is not None:

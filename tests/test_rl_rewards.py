@@ -17,7 +17,7 @@ from maaip.rl.normalizer import RunningNormalizer
 from maaip.rl.replay import ReplayBuffer
 from maaip.rl.rewards import (OPPONENT_XY, ROOT_HEIGHT, ROOT_VELOCITY_XY, HeadingTargets, approach_reward,
                               damage_max_control, damage_max_reward, damage_min_control, damage_min_reward, heading_in_local_frame,
-                              heading_reward, keep_away_reward, root_yaw)
+                              heading_reward, keep_away_reward, retreat_reward, root_yaw)
 from maaip.rl.schedule import RewardSchedule, ramp_factor
 
 
@@ -86,6 +86,36 @@ def test_keep_away_term_pays_only_while_the_pelvis_is_up_with_a_min_height() -> 
     assert damage_min_control(upright, received, next_obs)[0].tolist() == pytest.approx([1.0, 0.5])
 
 
+def test_retreat_reward_pays_for_backing_off_within_reach_and_is_1_beyond_it() -> None:
+    opponent = np.array([[0.5, 0.0], [0.5, 0.0], [0.5, 0.0], [0.0, 0.8], [2.0, 0.0]])
+    velocity = np.array([[-0.5, 0.0], [0.0, 0.0], [0.5, 0.0], [0.0, -1.0], [0.5, 0.0]])
+    r = retreat_reward(opponent, velocity, speed=0.5, error_scale=4.0, reach=1.0)
+    # backing off at v*; standing; stepping in; backing off faster than v* (opponent to the left);
+    # stepping in from beyond reach (not its business there).
+    assert r.tolist() == pytest.approx([1.0, math.exp(-4 * 0.25), math.exp(-4.0), 1.0, 1.0])
+
+
+def test_damage_min_control_with_the_retreat_term() -> None:
+    received = np.array([[0.0, 100.0]])
+    next_obs = np.zeros((1, 2, 274))
+    next_obs[..., OPPONENT_XY] = [[0.5, 0.0], [2.0, 0.0]]  # fighter 0 close, fighter 1 hit from afar
+    next_obs[..., ROOT_VELOCITY_XY] = [[0.0, 0.0], [0.0, 0.0]]  # both stand still
+    retreat = RewardConfig(control="damage-min", damage_scale=0.01, retreat_weight=0.5)
+    expected = [0.5 + 0.5 * math.exp(-1.0), 0.5 * math.exp(-1) + 0.5]
+    assert damage_min_control(retreat, received, next_obs)[0].tolist() == pytest.approx(expected)
+    both = replace(retreat, retreat_weight=0.25, keep_away_weight=0.25)  # the three shares add up to 1
+    keep = math.exp(-4 * 0.25)
+    expected = [0.5 + 0.25 * keep + 0.25 * math.exp(-1.0), 0.5 * math.exp(-1) + 0.5]
+    assert damage_min_control(both, received, next_obs)[0].tolist() == pytest.approx(expected)
+    paper = RewardConfig(control="damage-min", damage_scale=0.01)
+    with pytest.raises(ConfigError, match="damage-min reward only"):
+        replace(cpu_preset(), reward=replace(paper, control="damage-max", retreat_weight=0.5)).validate()
+    for bad in ({"retreat_weight": 0.6, "keep_away_weight": 0.5}, {"retreat_weight": -0.1}, {"retreat_reach": 0.0},
+                {"retreat_speed": float("nan")}, {"retreat_error_scale": -1.0}):
+        with pytest.raises(ConfigError, match="retreat"):
+            replace(cpu_preset(), reward=replace(paper, **bad)).validate()
+
+
 def test_reward_recipe_holds_what_shapes_the_reward_and_nothing_inert() -> None:
     base = cpu_preset()
     imitation = base.reward_recipe()
@@ -101,6 +131,10 @@ def test_reward_recipe_holds_what_shapes_the_reward_and_nothing_inert() -> None:
     assert damage_min(damage_scale=0.05) != paper
     keep = damage_min(keep_away_weight=0.5, keep_away_min_height=0.8)
     assert keep["keep_away_min_height"] == 0.8 and keep["keep_away_reach"] == base.reward.keep_away_reach
+    assert paper["retreat_weight"] == 0.0 and "retreat_reach" not in paper
+    assert damage_min(retreat_speed=2.0) == paper
+    retreat = damage_min(retreat_weight=0.5)
+    assert retreat["retreat_reach"] == base.reward.retreat_reach and retreat["retreat_speed"] == base.reward.retreat_speed
     ramp = replace(base, reward=replace(base.reward, control="damage-min"),
                    schedule=replace(base.schedule, control_ramp=7))
     assert ramp.reward_recipe() == {**paper, "control_ramp": 7}

@@ -120,6 +120,14 @@ class RewardConfig:
     keep_away_error_scale: float = 4.0
     #: r_keep counts only while the fighter's pelvis is at least this high (m); 0 = always.
     keep_away_min_height: float = 0.0
+    #: damage-min only, not in the paper: share c of a retreat term, r^C = (1 - b - c) r_damage
+    #: + b r_keep + c r_retreat, r_retreat = exp(-retreat_error_scale max(0, v* + d_opp . v_xy)^2)
+    #: within retreat_reach (m, root to root), 1 beyond it: backing off at v* m/s while the
+    #: opponent is close (the approach term's mirror; rewards.py). 0 = off.
+    retreat_weight: float = 0.0
+    retreat_speed: float = 0.5
+    retreat_error_scale: float = 4.0
+    retreat_reach: float = 1.0
     #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
     heading_speed: float = 1.0
     heading_error_scale: float = 0.25
@@ -210,7 +218,14 @@ class TrainConfig:
         if self.reward.keep_away_weight > 0 and self.reward.control != "damage-min":
             raise ConfigError(f"reward.keep_away_weight is part of the damage-min reward only (control is "
                               f"{self.reward.control!r}); set it to 0")
-        for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale"):
+        if not 0.0 <= self.reward.retreat_weight <= 1.0 - self.reward.keep_away_weight:
+            raise ConfigError(f"reward.retreat_weight must be in [0, 1 - keep_away_weight], got "
+                              f"{self.reward.retreat_weight} (keep_away_weight {self.reward.keep_away_weight})")
+        if self.reward.retreat_weight > 0 and self.reward.control != "damage-min":
+            raise ConfigError(f"reward.retreat_weight is part of the damage-min reward only (control is "
+                              f"{self.reward.control!r}); set it to 0")
+        for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale", "retreat_speed",
+                    "retreat_error_scale", "retreat_reach"):
             value = getattr(self.reward, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"reward.{key} must be finite and > 0, got {value}")
@@ -254,6 +269,10 @@ class TrainConfig:
             if r.keep_away_weight > 0.0:
                 recipe.update(keep_away_reach=r.keep_away_reach, keep_away_error_scale=r.keep_away_error_scale,
                               keep_away_min_height=r.keep_away_min_height)
+            recipe["retreat_weight"] = r.retreat_weight
+            if r.retreat_weight > 0.0:
+                recipe.update(retreat_speed=r.retreat_speed, retreat_error_scale=r.retreat_error_scale,
+                              retreat_reach=r.retreat_reach)
         return recipe
 
 

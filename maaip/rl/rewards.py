@@ -8,6 +8,12 @@ damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the
     reward is 1 whenever nothing touches the fighter, so it says nothing until a blow lands.
     With ``keep_away_min_height`` h > 0, r_keep counts only while the fighter's pelvis is at
     least h m up (else 0): leaning or falling back gains distance too, and should not pay.
+    Optional, not in the paper (``RewardConfig.retreat_weight`` c > 0): a retreat term, the
+    approach term's mirror,
+        r = (1 - b - c) r_damage + b r_keep + c r_retreat,
+        r_retreat = exp(-k max(0, v* + d . v_xy)^2) within ``retreat_reach`` of the opponent, 1 beyond,
+    d the unit direction to the opponent's root and v_xy the fighter's root velocity: a velocity
+    to earn where r_keep is a distance to hold, so a fighter held in a clinch is told to step back.
 damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
     Optional, not in the paper (``RewardConfig.approach_weight`` a > 0): an approach term,
         r = (1 - a) r_damage + a r_approach,  r_approach = exp(-k max(0, v* - d . v_xy)^2),
@@ -67,16 +73,34 @@ def keep_away_reward(opponent_xy: np.ndarray, reach: float, error_scale: float) 
     return np.exp(-error_scale * short * short)
 
 
+def retreat_reward(opponent_xy: np.ndarray, root_vel_xy: np.ndarray, speed: float, error_scale: float,
+                   reach: float) -> np.ndarray:
+    """Reward for backing off from a close opponent: opponent_xy (..., 2) its root and root_vel_xy
+    (..., 2) the fighter's root velocity, both in the fighter's heading frame -> (...).
+
+    exp(-k max(0, v* + d . v)^2), d the unit direction to the opponent (-d . v: the speed away);
+    1 beyond ``reach`` m.
+    """
+    distance = np.linalg.norm(opponent_xy, axis=-1)
+    towards = opponent_xy / np.maximum(distance, 1e-6)[..., None]
+    err = np.maximum(speed + (towards * root_vel_xy).sum(-1), 0.0)
+    return np.where(distance > reach, 1.0, np.exp(-error_scale * err * err))
+
+
 def damage_min_control(reward: RewardConfig, received: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
-    """The damage-min r^C of one step with ``reward``'s keep-away term: received (n, F) N,
+    """The damage-min r^C of one step with ``reward``'s keep-away and retreat terms: received (n, F) N,
     next_obs (n, F, 274) the observations of the state reached -> (n, F)."""
-    r = damage_min_reward(received, reward.damage_scale)
-    b = reward.keep_away_weight
+    damage = damage_min_reward(received, reward.damage_scale)
+    b, c = reward.keep_away_weight, reward.retreat_weight
+    r = (1 - b - c) * damage
     if b > 0:
         keep = keep_away_reward(next_obs[..., OPPONENT_XY], reward.keep_away_reach, reward.keep_away_error_scale)
         if reward.keep_away_min_height > 0:
             keep = np.where(next_obs[..., ROOT_HEIGHT] >= reward.keep_away_min_height, keep, 0.0)
-        r = (1 - b) * r + b * keep
+        r = r + b * keep
+    if c > 0:
+        r = r + c * retreat_reward(next_obs[..., OPPONENT_XY], next_obs[..., ROOT_VELOCITY_XY], reward.retreat_speed,
+                                   reward.retreat_error_scale, reward.retreat_reach)
     return r
 
 
