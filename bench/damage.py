@@ -66,6 +66,11 @@ discriminators to the interaction data's own input statistics at their first ite
 rewards): under them the opponent's distance counts in the data's spread, and continued
 imitation runs kept the data's range where the mixture's drifted apart.
 
+``--train-separation LO,HI`` trains the continuations (all alike) with their random starts LO-HI m
+apart instead of the checkpoint's (training's default 1-3 m; ``[run] start_separation``), e.g.
+``0.9,1.6`` to learn the rewards where ``--separation 0.9,1.6`` evaluates them: from 1-3 m the
+fighters are seldom within reach, where damage-min's shaping terms speak.
+
 ``--episode-steps S`` trains the continuations on episodes of up to S steps (the checkpoint's
 limit otherwise: the ``cpu`` preset's 300, where the evaluation runs 1200). ``--from-continuations
 DIR`` trains no new continuations of an imitation run: it goes on with the three that an earlier
@@ -384,6 +389,8 @@ def main() -> None:
                              "switched at their first iteration (default: the imitation run's)")
     parser.add_argument("--episode-steps", type=int, default=None, metavar="S",
                         help="the continuations' training episodes last up to S steps (default: the checkpoint's)")
+    parser.add_argument("--train-separation", type=separation, default=None, metavar="LO,HI",
+                        help="the continuations' random training starts LO-HI m apart (default: the checkpoint's)")
     parser.add_argument("--from-continuations", type=Path, default=None, metavar="DIR",
                         help="go on with the three continuations in DIR (each with its own reward) instead of "
                              "continuing an imitation run")
@@ -460,7 +467,8 @@ def main() -> None:
         # Ramp 0: the control reward is already at full weight in the source.
         samples = train_continuations(args.work, timings, [args.continuation_seed], lambda control, run, seed: (
             build_continuation(args.from_continuations / f"cont-{control}", run, control, args.extra, control_ramp=0,
-                               keep_every=args.course or None, episode_steps=args.episode_steps, seed=seed,
+                               keep_every=args.course or None, episode_steps=args.episode_steps,
+                               start_separation=args.train_separation, seed=seed,
                                progress=progress_printer(control, args.print_every))))
         evaluate_and_report(samples, args, args.work, timings)
         return
@@ -536,7 +544,8 @@ def main() -> None:
             print(f"damage-min: weights w_M {w_motion}, w_I {w_interaction}, w_C {w_control}")
         for control, options in options_of.items():  # refuse bad reward flags before any training
             try:
-                continuation_config(config, args.iterations, control, args.extra, reward_options=options)
+                continuation_config(config, args.iterations, control, args.extra, reward_options=options,
+                                    start_separation=args.train_separation)
             except MaaipError as err:
                 parser.error(str(err))
         seeds = sample_seeds(args.continuation_seed, args.samples)
@@ -548,10 +557,12 @@ def main() -> None:
         if args.interaction_statistics is not None:
             print(f"interaction discriminators: {args.interaction_statistics} statistics from the continuations' "
                   "first iteration")
+        if args.train_separation is not None:
+            print("continuations: random training starts {:g}-{:g} m apart".format(*args.train_separation))
         samples = train_continuations(work, timings, seeds, lambda control, run, seed: build_continuation(
             imitation, run, control, args.extra, control_ramp=ramp, reward_options=options_of.get(control),
             keep_every=args.course or None, interaction_statistics=args.interaction_statistics,
-            episode_steps=args.episode_steps, demos=demos, seed=seed,
+            episode_steps=args.episode_steps, start_separation=args.train_separation, demos=demos, seed=seed,
             progress=progress_printer(control, args.print_every)))
         evaluate_and_report(samples, args, work, timings)
 

@@ -6,6 +6,7 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -102,6 +103,28 @@ def test_continuation_can_train_on_longer_episodes(source, tmp_path: Path) -> No
     assert trainer.env.config.max_steps == 7  # the scenes' time limit, not only the saved config
     trainer.train()
     assert resolve_resume(tmp_path / "long")[0].run.max_episode_steps == 7
+
+
+def test_continuation_can_train_from_starts_within_reach(source, tmp_path: Path) -> None:
+    base = cpu_preset()
+    config = continuation_config(base, 120, "damage-min", 30, start_separation=(0.9, 1.6))
+    assert config.run == replace(base.run, iterations=150, start_separation=[0.9, 1.6])  # nothing else of [run]
+    # another training condition than the default: not a sample of the default recipe
+    assert config.reward_recipe() == {**continuation_config(base, 120, "damage-min", 30).reward_recipe(),
+                                      "start_separation_lo": 0.9, "start_separation_hi": 1.6}
+    with pytest.raises(ConfigError, match="start_separation"):
+        continuation_config(base, 120, "none", 30, start_separation=(0.3, 1.6))  # default poses would touch
+    src, demos = source
+    trainer = build_continuation(src, tmp_path / "near", "none", 1, start_separation=(0.9, 1.2),
+                                 demos=demos)
+    assert trainer.env.config.separation == (0.9, 1.2)  # the scenes' resets, not only the saved config
+    trainer.train()
+    trainer.env.config = replace(trainer.env.config, reference_probability=0.0)  # random placements only
+    trainer.env.reset()
+    qpos, _ = trainer.env.fighter_states()
+    apart = np.linalg.norm(qpos[:, 0, :2] - qpos[:, 1, :2], axis=-1)
+    assert np.all((apart >= 0.9) & (apart <= 1.2))
+    assert resolve_resume(tmp_path / "near")[0].run.start_separation == [0.9, 1.2]
 
 
 def test_imitation_continuation_equals_resuming_the_source(source, tmp_path: Path) -> None:

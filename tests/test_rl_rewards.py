@@ -288,6 +288,12 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"reward": {"w_motion": float("nan")}})
     zero = from_dict({"reward": {"w_interaction": 0}}).reward.w_interaction
     assert zero == 0.0 and isinstance(zero, float)  # TOML integers in float fields are read as floats
+    with pytest.raises(ConfigError, match=r"run.start_separation must be two finite distances 0.6 <= LO <= HI"):
+        from_dict({"run": {"start_separation": [1.6, 0.9]}})
+    for bad in ([1.0], [1.0, float("inf")], [0.5, 1.0], [True, 2.0]):
+        with pytest.raises(ConfigError, match="run.start_separation"):
+            from_dict({"run": {"start_separation": bad}})
+    assert from_dict({"run": {"start_separation": [1, 2]}}).run.start_separation == [1.0, 2.0]
     with pytest.raises(ConfigError, match="run.update_threads must be >= 0"):
         from_dict({"run": {"update_threads": -2}})
     (tmp_path / "bad.toml").write_text("[run\n")

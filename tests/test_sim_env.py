@@ -224,3 +224,9 @@ def test_reference_state_init_uses_the_given_states():
     env.reset()
     after, _ = env.fighter_states()
     np.testing.assert_allclose(after, np.broadcast_to(qpos[:1], after.shape))
+
+
+def test_training_configs_default_starts_are_the_environments() -> None:
+    from maaip.rl.config import DEFAULT_START_SEPARATION, RunConfig
+
+    assert EnvConfig().separation == DEFAULT_START_SEPARATION == tuple(RunConfig().start_separation)

@@ -42,6 +42,7 @@ from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError
 from maaip.eval.imitation import fighter_distances
 from maaip.eval.tables import TableFiles, write_table
+from maaip.rl.config import MIN_START_SEPARATION
 from maaip.rl.inference import TrainedPolicy, load_policy
 from maaip.rl.rewards import HeadingTargets, heading_in_local_frame, heading_reward, root_yaw
 from maaip.sim.env import EnvConfig, FightEnv
@@ -56,9 +57,8 @@ class ReportError(MaaipError):
 RANDOM_STARTS = "random placements"
 #: Random placements' pelvis-to-pelvis distance range (m) unless given another: training's.
 DEFAULT_SEPARATION: tuple[float, float] = EnvConfig().separation
-#: Closer than this, two randomly turned fighters' default poses can touch at the start
-#: (at 0.4 m, 17 of 256 scenes already received damage in their first step; at 0.5 m none).
-MIN_SEPARATION = 0.6
+#: Closer than this, the fighters' default poses can touch at the start (training refuses it too).
+MIN_SEPARATION = MIN_START_SEPARATION
 #: What a fall does to a damage or heading episode: "end" it (as in training), or "restart" the
 #: scene from a fresh start and go on to the episode's full length.
 ON_FALL = ("end", "restart")

@@ -20,6 +20,14 @@ DISC_STATISTICS = ("mixture", "demonstrations")
 REWARD_WEIGHTS = ("w_motion", "w_interaction", "w_motion_control", "w_interaction_control", "w_control")
 
 
+#: Random starts' fighter distance range (m): ``maaip.sim.env.EnvConfig``'s default (a test
+#: holds the two equal; importing the sim here would import mujoco).
+DEFAULT_START_SEPARATION = (1.0, 3.0)
+#: Closer than this, two randomly turned fighters' default poses can touch at the start
+#: (at 0.4 m, 17 of 256 scenes already received damage in their first step; at 0.5 m none).
+MIN_START_SEPARATION = 0.6
+
+
 class ConfigError(MaaipError):
     """A configuration file or value is invalid."""
 
@@ -49,6 +57,9 @@ class RunConfig:
     #: Probability that an episode starts from a paired state of the interaction dataset.
     rsi_probability: float = 0.5
     max_episode_steps: int = 300
+    #: The other starts' fighter distance range (m, pelvis to pelvis; random positions and
+    #: headings), e.g. [0.9, 1.6] to train where the evaluation's within-reach starts are.
+    start_separation: list[float] = field(default_factory=lambda: list(DEFAULT_START_SEPARATION))
 
 
 @dataclass
@@ -204,6 +215,13 @@ class TrainConfig:
             raise ConfigError("ppo.minibatches and ppo.epochs must be >= 1")
         if not 0.0 <= self.run.rsi_probability <= 1.0:
             raise ConfigError("run.rsi_probability must be in [0, 1]")
+        separation = self.run.start_separation
+        if not (len(separation) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                             and math.isfinite(v) for v in separation)
+                and MIN_START_SEPARATION <= separation[0] <= separation[1]):
+            raise ConfigError(f"run.start_separation must be two finite distances "
+                              f"{MIN_START_SEPARATION:g} <= LO <= HI (m), got {separation!r}")
+        self.run.start_separation = [float(v) for v in separation]
         weights = {k: getattr(self.reward, k) for k in REWARD_WEIGHTS}
         bad = [f"reward.{k} = {v}" for k, v in weights.items() if not (math.isfinite(v) and v >= 0.0)]
         if bad:
@@ -247,10 +265,15 @@ class TrainConfig:
         is > 0) and, with a control reward, when it switches on and ramps in. Two runs with equal
         recipes differ only in their random streams (or their training's length): training samples
         of one reward, which a report may pool; other settings (e.g. damage-max's approach options
-        in a damage-min run) cannot change the reward and are left out."""
+        in a damage-min run) cannot change the reward and are left out. Random starts at another
+        than the default separation (``run.start_separation``) are part of it too, as
+        ``start_separation_lo`` / ``_hi``: they decide in which states the reward is learned."""
         r, s = self.reward, self.schedule
         w_motion, w_interaction, w_control = self.weights()
         recipe: dict[str, float] = {"w_motion": w_motion, "w_interaction": w_interaction}
+        if tuple(self.run.start_separation) != DEFAULT_START_SEPARATION:
+            recipe.update(start_separation_lo=self.run.start_separation[0],
+                          start_separation_hi=self.run.start_separation[1])
         if r.control == "none":
             return recipe
         recipe.update(w_control=w_control, control_start=s.control_start, control_ramp=s.control_ramp)

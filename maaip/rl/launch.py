@@ -104,7 +104,8 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
 def continuation_config(config: TrainConfig, iteration: int, control: str, extra_iterations: int,
                         control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
                         keep_every: int | None = None, interaction_statistics: str | None = None,
-                        episode_steps: int | None = None) -> TrainConfig:
+                        episode_steps: int | None = None,
+                        start_separation: tuple[float, float] | None = None) -> TrainConfig:
     """``config`` with ``reward.control`` replaced, the control reward switched on at ``iteration``
     (the checkpoint's) with a linear ramp of ``control_ramp`` iterations (default: the config's
     ``schedule.control_ramp``), and ``run.iterations = iteration + extra_iterations``;
@@ -113,10 +114,12 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
     ("mixture" or "demonstrations") sets ``disc.interaction_statistics``; "demonstrations"
     holds from ``iteration`` on, so the switch comes at the continuation's first iteration.
     ``episode_steps`` sets ``run.max_episode_steps`` (e.g. the evaluation's 1200, where the
-    checkpoint trained on 300-step episodes).
+    checkpoint trained on 300-step episodes). ``start_separation`` (LO, HI) m sets
+    ``run.start_separation``, the random starts' fighter distance (e.g. the evaluation's
+    within-reach 0.9-1.6 m, where training's default 1-3 m rarely puts the fighters in reach).
 
     Only the reward, the schedule, the interaction discriminators' input statistics, the
-    episodes' length limit and which snapshots are kept change, so the checkpoint's networks,
+    episodes' length limit and starts, and which snapshots are kept change, so the checkpoint's networks,
     normalisers, discriminators and optimisers fit the new run unchanged; the heading task is
     refused (it adds two policy and value inputs).
     """
@@ -132,6 +135,8 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
         run = replace(run, keep_every=keep_every)
     if episode_steps is not None:
         run = replace(run, max_episode_steps=episode_steps)
+    if start_separation is not None:
+        run = replace(run, start_separation=list(start_separation))
     disc = config.disc
     if interaction_statistics is not None:
         disc = replace(disc, interaction_statistics=interaction_statistics,
@@ -148,7 +153,8 @@ def continuation_config(config: TrainConfig, iteration: int, control: str, extra
 def build_continuation(source: Path | str, out: Path | str, control: str, extra_iterations: int, *,
                        control_ramp: int | None = None, reward_options: dict[str, Any] | None = None,
                        keep_every: int | None = None, interaction_statistics: str | None = None,
-                       episode_steps: int | None = None, demos: Demonstrations | None = None,
+                       episode_steps: int | None = None, start_separation: tuple[float, float] | None = None,
+                       demos: Demonstrations | None = None,
                        seed: int | None = None, progress: Callable[[dict], None] | None = None) -> Trainer:
     """A new run in ``out`` initialised from ``source``'s last checkpoint with a new control reward.
 
@@ -169,7 +175,8 @@ def build_continuation(source: Path | str, out: Path | str, control: str, extra_
     if (checkpoint_dir(out) / "last.pt").exists():
         raise TrainError(f"{out}: already holds a run; pick another folder")
     config = continuation_config(config, int(state["iteration"]), control, extra_iterations, control_ramp,
-                                 reward_options, keep_every, interaction_statistics, episode_steps)
+                                 reward_options, keep_every, interaction_statistics, episode_steps,
+                                 start_separation)
     if seed is not None:
         config = replace(config, run=replace(config.run, seed=seed)).validate()
     if demos is None:

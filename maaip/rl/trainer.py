@@ -123,7 +123,8 @@ class Trainer:
 
         self.generator = torch.Generator().manual_seed(_seed_for(cfg.run.seed, rank, 1))
         self.rng = np.random.default_rng(_seed_for(cfg.run.seed, rank, 2))
-        env_config = EnvConfig(max_steps=cfg.run.max_episode_steps, reference_probability=cfg.run.rsi_probability)
+        env_config = EnvConfig(max_steps=cfg.run.max_episode_steps, reference_probability=cfg.run.rsi_probability,
+                               separation=tuple(cfg.run.start_separation))
         self.env = FightEnv(cfg.run.n_envs, seed=_seed_for(cfg.run.seed, rank, 3), config=env_config,
                             n_threads=cfg.run.physics_threads)
         if demos.ref_qpos is not None and len(demos.ref_qpos) and cfg.run.rsi_probability > 0:
