@@ -37,7 +37,8 @@ paper's reward is 1 whenever nothing touches the fighter, so it says nothing unt
 paid only while the fighter's pelvis is at least ``--keep-away-min-height H`` m up (default 0:
 always; leaning or falling back gains distance too). ``--retreat-weight C`` gives a share C of
 damage-min's reward to backing off (at 0.5 m/s) while the opponent is within 1 m, the approach
-term's mirror (not in the paper). ``--damage-min-scale W`` sets damage-min's
+term's mirror (not in the paper). ``--damage-min-penalty`` pays damage-min's reward minus 1 (0 while
+untouched; not in the paper). ``--damage-min-scale W`` sets damage-min's
 w in exp(-w |f|) (default: the config's 0.005, under which a fighter leaning on the other with
 15 N for a whole episode keeps 0.93 of the reward, yet piles up ~18,000 N of damage). The table's ``hands``
 column is the share of the damage dealt that the hands dealt (punches, not body contact).
@@ -373,6 +374,9 @@ def main() -> None:
     parser.add_argument("--retreat-weight", type=float, default=0.0, metavar="C",
                         help="damage-min: share C of a retreat term (back off at 0.5 m/s within 1 m of the "
                              "opponent; not in the paper)")
+    parser.add_argument("--damage-min-penalty", action="store_true",
+                        help="damage-min: pay its reward minus 1, 0 while untouched (not in the paper; the "
+                             "paper's form is 1 on almost every step, a bonus for staying up)")
     parser.add_argument("--keep-away-reach", type=float, default=None, metavar="R",
                         help="with --keep-away-weight: the distance (m, pelvis to pelvis) from which keeping away "
                              "pays in full (default: the config's 1.0)")
@@ -454,6 +458,7 @@ def main() -> None:
                         "--keep-away-reach": args.keep_away_reach is not None,
                         "--keep-away-min-height": args.keep_away_min_height is not None,
                         "--retreat-weight": args.retreat_weight != 0.0,
+                        "--damage-min-penalty": args.damage_min_penalty,
                         "--damage-min-scale": args.damage_min_scale is not None,
                         "--damage-min-weights": args.damage_min_weights is not None,
                         "--control-ramp": args.control_ramp is not None,
@@ -529,6 +534,9 @@ def main() -> None:
         if args.retreat_weight:
             options_of["damage-min"]["retreat_weight"] = args.retreat_weight
             print(f"damage-min: with retreat weight {args.retreat_weight}")
+        if args.damage_min_penalty:
+            options_of["damage-min"]["damage_min_penalty"] = True
+            print("damage-min: in the penalty form (its reward minus 1)")
         for key in ("keep_away_reach", "keep_away_min_height"):
             value = getattr(args, key)
             if value is not None:

@@ -116,6 +116,21 @@ def test_damage_min_control_with_the_retreat_term() -> None:
             replace(cpu_preset(), reward=replace(paper, **bad)).validate()
 
 
+def test_damage_min_penalty_form_is_the_reward_minus_1_and_0_while_untouched() -> None:
+    received = np.array([[0.0, 100.0]])
+    next_obs = np.zeros((1, 2, 274))
+    next_obs[..., OPPONENT_XY] = [[0.5, 0.0], [2.0, 0.0]]  # fighter 0 close and backing off, fighter 1 hit from afar
+    next_obs[..., ROOT_VELOCITY_XY] = [[-0.5, 0.0], [0.0, 0.0]]
+    paper = RewardConfig(control="damage-min", damage_scale=0.01, retreat_weight=0.5)
+    penalty = replace(paper, damage_min_penalty=True)
+    assert damage_min_control(penalty, received, next_obs)[0].tolist() == pytest.approx([0.0, 0.5 * math.exp(-1) - 0.5])
+    assert (damage_min_control(penalty, received, next_obs)
+            == pytest.approx(damage_min_control(paper, received, next_obs) - 1.0))
+    with pytest.raises(ConfigError, match="damage_min_penalty is part of the damage-min reward only"):
+        replace(cpu_preset(), reward=replace(paper, control="damage-max", retreat_weight=0.0,
+                                             damage_min_penalty=True)).validate()
+
+
 def test_reward_recipe_holds_what_shapes_the_reward_and_nothing_inert() -> None:
     base = cpu_preset()
     imitation = base.reward_recipe()
@@ -133,6 +148,8 @@ def test_reward_recipe_holds_what_shapes_the_reward_and_nothing_inert() -> None:
     assert keep["keep_away_min_height"] == 0.8 and keep["keep_away_reach"] == base.reward.keep_away_reach
     assert paper["retreat_weight"] == 0.0 and "retreat_reach" not in paper
     assert damage_min(retreat_speed=2.0) == paper
+    assert "damage_min_penalty" not in paper  # the paper's form: recipes of runs from before the option
+    assert damage_min(damage_min_penalty=True) == {**paper, "damage_min_penalty": 1.0}
     retreat = damage_min(retreat_weight=0.5)
     assert retreat["retreat_reach"] == base.reward.retreat_reach and retreat["retreat_speed"] == base.reward.retreat_speed
     ramp = replace(base, reward=replace(base.reward, control="damage-min"),

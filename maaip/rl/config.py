@@ -139,6 +139,11 @@ class RewardConfig:
     retreat_speed: float = 0.5
     retreat_error_scale: float = 4.0
     retreat_reach: float = 1.0
+    #: damage-min only, not in the paper: pay r^C - 1 (0 while untouched, down to -1 under a
+    #: blow). The paper's r^C is 1 on almost every step, so with falls ending episodes it is
+    #: mostly a bonus for staying up that an imitation-only twin lacks; the penalty form differs
+    #: from the twin's reward only where damage is received.
+    damage_min_penalty: bool = False
     #: heading reward: exp(-heading_error_scale * max(0, v* - d*.v)^2), v* in m/s.
     heading_speed: float = 1.0
     heading_error_scale: float = 0.25
@@ -242,6 +247,9 @@ class TrainConfig:
         if self.reward.retreat_weight > 0 and self.reward.control != "damage-min":
             raise ConfigError(f"reward.retreat_weight is part of the damage-min reward only (control is "
                               f"{self.reward.control!r}); set it to 0")
+        if self.reward.damage_min_penalty and self.reward.control != "damage-min":
+            raise ConfigError(f"reward.damage_min_penalty is part of the damage-min reward only (control is "
+                              f"{self.reward.control!r}); set it to false")
         for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale", "retreat_speed",
                     "retreat_error_scale", "retreat_reach"):
             value = getattr(self.reward, key)
@@ -296,6 +304,8 @@ class TrainConfig:
             if r.retreat_weight > 0.0:
                 recipe.update(retreat_speed=r.retreat_speed, retreat_error_scale=r.retreat_error_scale,
                               retreat_reach=r.retreat_reach)
+            if r.damage_min_penalty:  # absent when off, so earlier runs keep their recipes
+                recipe["damage_min_penalty"] = 1.0
         return recipe
 
 

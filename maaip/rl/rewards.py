@@ -14,6 +14,9 @@ damage-min: r = exp(-w |f_opp->self|), |f| the contact normal force (N) that the
         r_retreat = exp(-k max(0, v* + d . v_xy)^2) within ``retreat_reach`` of the opponent, 1 beyond,
     d the unit direction to the opponent's root and v_xy the fighter's root velocity: a velocity
     to earn where r_keep is a distance to hold, so a fighter held in a clinch is told to step back.
+    Optional, not in the paper (``RewardConfig.damage_min_penalty``): pay r - 1 instead, 0 while
+    nothing is wrong: r is 1 on almost every step, and with falls ending episodes a reward that
+    is 1 whatever the fighter does pays for staying up, which an imitation-only twin is not paid.
 damage-max: r = 1 - exp(-w |f_self->opp|), the force the fighter applies to the opponent's.
     Optional, not in the paper (``RewardConfig.approach_weight`` a > 0): an approach term,
         r = (1 - a) r_damage + a r_approach,  r_approach = exp(-k max(0, v* - d . v_xy)^2),
@@ -88,8 +91,8 @@ def retreat_reward(opponent_xy: np.ndarray, root_vel_xy: np.ndarray, speed: floa
 
 
 def damage_min_control(reward: RewardConfig, received: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
-    """The damage-min r^C of one step with ``reward``'s keep-away and retreat terms: received (n, F) N,
-    next_obs (n, F, 274) the observations of the state reached -> (n, F)."""
+    """The damage-min r^C of one step with ``reward``'s keep-away and retreat terms (minus 1 in the
+    penalty form): received (n, F) N, next_obs (n, F, 274) the observations of the state reached -> (n, F)."""
     damage = damage_min_reward(received, reward.damage_scale)
     b, c = reward.keep_away_weight, reward.retreat_weight
     r = (1 - b - c) * damage
@@ -101,7 +104,7 @@ def damage_min_control(reward: RewardConfig, received: np.ndarray, next_obs: np.
     if c > 0:
         r = r + c * retreat_reward(next_obs[..., OPPONENT_XY], next_obs[..., ROOT_VELOCITY_XY], reward.retreat_speed,
                                    reward.retreat_error_scale, reward.retreat_reach)
-    return r
+    return r - 1.0 if reward.damage_min_penalty else r
 
 
 def damage_max_control(reward: RewardConfig, dealt: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
