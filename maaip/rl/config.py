@@ -233,23 +233,19 @@ class TrainConfig:
             raise ConfigError(f"reward weights must be finite and >= 0, got {', '.join(bad)}")
         if not 0.0 <= self.reward.approach_weight <= 1.0:
             raise ConfigError("reward.approach_weight must be in [0, 1]")
-        if self.reward.approach_weight > 0 and self.reward.control != "damage-max":
-            raise ConfigError(f"reward.approach_weight is part of the damage-max reward only (control is "
-                              f"{self.reward.control!r}); set it to 0")
         if not 0.0 <= self.reward.keep_away_weight <= 1.0:
             raise ConfigError("reward.keep_away_weight must be in [0, 1]")
-        if self.reward.keep_away_weight > 0 and self.reward.control != "damage-min":
-            raise ConfigError(f"reward.keep_away_weight is part of the damage-min reward only (control is "
-                              f"{self.reward.control!r}); set it to 0")
         if not 0.0 <= self.reward.retreat_weight <= 1.0 - self.reward.keep_away_weight:
             raise ConfigError(f"reward.retreat_weight must be in [0, 1 - keep_away_weight], got "
                               f"{self.reward.retreat_weight} (keep_away_weight {self.reward.keep_away_weight})")
-        if self.reward.retreat_weight > 0 and self.reward.control != "damage-min":
-            raise ConfigError(f"reward.retreat_weight is part of the damage-min reward only (control is "
-                              f"{self.reward.control!r}); set it to 0")
-        if self.reward.damage_min_penalty and self.reward.control != "damage-min":
-            raise ConfigError(f"reward.damage_min_penalty is part of the damage-min reward only (control is "
-                              f"{self.reward.control!r}); set it to false")
+        # Options that switch on a term of one control's reward; under another control they would do nothing.
+        for key, owner in (("approach_weight", "damage-max"), ("keep_away_weight", "damage-min"),
+                           ("retreat_weight", "damage-min"), ("damage_min_penalty", "damage-min")):
+            value = getattr(self.reward, key)
+            if value and self.reward.control != owner:
+                off = "false" if isinstance(value, bool) else "0"
+                raise ConfigError(f"reward.{key} is part of the {owner} reward only (control is "
+                                  f"{self.reward.control!r}); set it to {off}")
         for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale", "retreat_speed",
                     "retreat_error_scale", "retreat_reach"):
             value = getattr(self.reward, key)
