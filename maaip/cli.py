@@ -139,7 +139,8 @@ def ingest(
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
     elif result.output is not None:
-        console.print(f"wrote {len(result.takes)} takes to {result.output}", soft_wrap=True)
+        n_takes = len(result.takes)
+        console.print(f"wrote {n_takes} take{'s' if n_takes != 1 else ''} to {result.output}", soft_wrap=True)
     if result.errors:
         if result.output is None and not as_json:
             err_console.print("error: no input could be read; nothing written", highlight=False)
@@ -200,7 +201,13 @@ def retarget(
     console.print(table)
     for key, path in (("single", single), ("interaction", interaction)):
         if summary[key]["clips"]:
-            console.print(f"wrote {summary[key]['clips']} clips, {summary[key]['transitions']} transitions to {path}")
+            n_clips = summary[key]["clips"]
+            console.print(f"wrote {n_clips} clip{'s' if n_clips != 1 else ''}, "
+                          f"{summary[key]['transitions']} transitions to {path}")
+        else:
+            missing = {"single": "no single-actor clips (--also-single adds the actors of two-actor takes)",
+                       "interaction": "no two-actor take"}[key]
+            console.print(f"{missing}: {path} not written")
 
 
 @app.command()

@@ -60,7 +60,7 @@ def test_table_output_and_options(tmp_path: Path) -> None:
     out = tmp_path / "t.h5"
     result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out), "--rate", "25", "--markerset", "qualisys_animation"])
     assert result.exit_code == 0, result.output
-    assert "spar" in result.stdout and "wrote 1 takes" in result.stdout
+    assert "spar" in result.stdout and "wrote 1 take to" in result.stdout
     assert read_takes(out)[0].rate_out == 25.0
     bad = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "x.h5"), "--markerset", "nope"])
     assert bad.exit_code == 2 and "nope" in bad.stderr and not (tmp_path / "x.h5").exists()

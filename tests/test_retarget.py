@@ -304,6 +304,26 @@ def test_retarget_command_writes_both_datasets(small_takes: Path, tmp_path: Path
     assert bad.exit_code == 2 and "missing.h5" in bad.output
 
 
+def test_retarget_refuses_takes_with_nothing_to_fit(tmp_path: Path) -> None:
+    """A takes file whose every clip ingest dropped (a 3-frame capture) is an error, not two
+    silently missing datasets: exit 2, one line naming the file, nothing written."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    take = marker_take("tiny", {"A": np.zeros((1, 44, 3))})
+    take.actors["A"].clips = []
+    path = tmp_path / "takes.h5"
+    write_takes(path, [take])
+    with pytest.raises(RetargetError, match="nothing to retarget"):
+        retarget_takes(path)
+    ds, duo = tmp_path / "ds.h5", tmp_path / "duo.h5"
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(ds), "--interaction", str(duo)])
+    assert res.exit_code == 2
+    assert "takes.h5: nothing to retarget" in res.output and "Traceback" not in res.output
+    assert not ds.exists() and not duo.exists()
+
+
 @pytest.mark.slow
 def test_synth_ingest_retarget_recovers_the_truth(tmp_path: Path) -> None:
     """maaip synth (clean markers) -> maaip ingest -> retarget: the known joint angles come back."""

@@ -437,6 +437,7 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
     foot_penetration_mm}], "takes": [...], "sources": [...], "settings": {...}}``.
     ``progress(done, total, label)`` is called before each take (label: the take) and after each
     take's clips (done counts actor clips). Takes with more than two actors go to the single set.
+    Raises :class:`RetargetError` when neither a single clip nor a pair comes out.
     """
     from maaip.data.datasets import MotionClip
     from maaip.data.takes import read_takes
@@ -486,4 +487,9 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
         else:
             for actor_clips in clips.values():
                 single.extend(actor_clips)
+    if not single and not pairs:
+        # Writing two empty datasets would only fail later, in train, far from the cause.
+        why = ("no take has a clip of two or more frames (ingest's 'removed' column says why)" if not report["clips"]
+               else "the two-actor takes' clips do not pair up and --also-single is off")
+        raise RetargetError(f"{takes_path}: nothing to retarget: {why}; nothing written")
     return single, pairs, report
