@@ -136,6 +136,12 @@ def ingest(
             fail(str(exc))
     for table in tables:  # after the progress bar (on stderr) is gone
         console.print(table)
+    if not as_json:
+        for summary in result.takes:
+            if not summary.clips:
+                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of "
+                                  f"{summary.frames_in} frames; retarget has nothing to fit in it",
+                                  highlight=False, soft_wrap=True)
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
     elif result.output is not None:

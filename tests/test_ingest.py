@@ -125,6 +125,15 @@ def test_real_files_ingest_or_fail_cleanly(shared_data: Path, tmp_path: Path) ->
 
 
 @pytest.mark.shared
+def test_a_capture_too_short_for_a_clip_is_named(shared_data: Path, tmp_path: Path) -> None:
+    """The 3-frame QTM export is read and written, but the command says it kept nothing to fit."""
+    small = shared_data / "tsv" / "qtm_small_3markers.tsv"
+    result = runner.invoke(app, ["ingest", str(small), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    assert "qtm_small_3markers" in result.stderr and "kept no clip of 3 frames" in result.stderr
+
+
+@pytest.mark.shared
 def test_bvh_pair_from_a_manifest_is_one_two_actor_take(shared_data: Path, tmp_path: Path) -> None:
     pair = shared_data / "bvh" / "cmu_pair_18_01_19_01"
     for name in ("18_01.bvh", "19_01.bvh"):
