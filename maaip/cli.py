@@ -139,7 +139,7 @@ def ingest(
     if not as_json:
         for summary in result.takes:
             if not summary.clips:
-                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of "
+                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of its "
                                   f"{summary.frames_in} frames; retarget has nothing to fit in it",
                                   highlight=False, soft_wrap=True)
     if as_json:
@@ -212,7 +212,7 @@ def retarget(
                           f"{summary[key]['transitions']} transitions to {path}")
         else:
             missing = {"single": "no single-actor clips (--also-single adds the actors of two-actor takes)",
-                       "interaction": "no two-actor take"}[key]
+                       "interaction": "no two-actor pair of clips"}[key]
             console.print(f"{missing}: {path} not written")
 
 

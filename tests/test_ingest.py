@@ -130,7 +130,7 @@ def test_a_capture_too_short_for_a_clip_is_named(shared_data: Path, tmp_path: Pa
     small = shared_data / "tsv" / "qtm_small_3markers.tsv"
     result = runner.invoke(app, ["ingest", str(small), "-o", str(tmp_path / "t.h5")])
     assert result.exit_code == 0, result.output
-    assert "qtm_small_3markers" in result.stderr and "kept no clip of 3 frames" in result.stderr
+    assert "qtm_small_3markers" in result.stderr and "kept no clip of its 3 frames" in result.stderr
 
 
 @pytest.mark.shared
