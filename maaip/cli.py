@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 from rich import box
@@ -86,8 +86,20 @@ def inspect(
     table = Table(title=f"{summary['file']} ({summary['kind']})", show_header=False)
     for key, value in summary.items():
         if key not in ("file", "kind"):
+            value = readable_figures(value)
             table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
     console.print(table)
+
+
+def readable_figures(value: Any) -> Any:
+    """``value`` with every float cut to four significant digits, for the table (``--json`` keeps them all)."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, dict):
+        return {k: readable_figures(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [readable_figures(v) for v in value]
+    return value
 
 
 @app.command()

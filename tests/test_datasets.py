@@ -145,3 +145,11 @@ def test_inspect_describes_valid_files_and_rejects_tampered_ones(tmp_path, pair)
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
     result = CliRunner().invoke(app, ["inspect", str(tmp_path / "junk.h5")])
     assert result.exit_code == 2 and "junk.h5" in result.output
+
+
+def test_inspect_table_rounds_figures_that_json_keeps_whole() -> None:
+    from maaip.cli import readable_figures
+
+    errors = {"marker_rmse_mm": {"mean": 19.447292666829682, "max": 203.7352423470704}, "clips": [3, 0.123456]}
+    assert readable_figures(errors) == {"marker_rmse_mm": {"mean": 19.45, "max": 203.7}, "clips": [3, 0.1235]}
+    assert readable_figures("ee6eba9b") == "ee6eba9b" and readable_figures(True) is True
