@@ -33,6 +33,11 @@ def fail(message: str) -> None:
     raise typer.Exit(2)
 
 
+def counted(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1: "1 take", "3 takes"."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 @app.command()
 def simulate(
     envs: Annotated[int, typer.Option(help="Number of scenes stepped together.")] = 16,
@@ -148,17 +153,16 @@ def ingest(
             fail(str(exc))
     for table in tables:  # after the progress bar (on stderr) is gone
         console.print(table)
-    if not as_json:
+    if as_json:
+        typer.echo(json.dumps(result.to_dict()))
+    else:
         for summary in result.takes:
             if not summary.clips:
                 err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of its "
                                   f"{summary.frames_in} frames; retarget has nothing to fit in it",
                                   highlight=False, soft_wrap=True)
-    if as_json:
-        typer.echo(json.dumps(result.to_dict()))
-    elif result.output is not None:
-        n_takes = len(result.takes)
-        console.print(f"wrote {n_takes} take{'s' if n_takes != 1 else ''} to {result.output}", soft_wrap=True)
+        if result.output is not None:
+            console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
     if result.errors:
         if result.output is None and not as_json:
             err_console.print("error: no input could be read; nothing written", highlight=False)
@@ -219,8 +223,7 @@ def retarget(
     console.print(table)
     for key, path in (("single", single), ("interaction", interaction)):
         if summary[key]["clips"]:
-            n_clips = summary[key]["clips"]
-            console.print(f"wrote {n_clips} clip{'s' if n_clips != 1 else ''}, "
+            console.print(f"wrote {counted(summary[key]['clips'], 'clip')}, "
                           f"{summary[key]['transitions']} transitions to {path}")
         else:
             missing = {"single": "no single-actor clips (--also-single adds the actors of two-actor takes)",
@@ -314,7 +317,7 @@ def render(
     except MaaipError as exc:
         fail(str(exc))
     console.print(f"wrote {summary.output}: {summary.label}, {summary.frames} frames at {summary.fps:g} fps, "
-                  f"{summary.fighters} fighter{'s' if summary.fighters > 1 else ''}", highlight=False)
+                  f"{counted(summary.fighters, 'fighter')}", highlight=False)
 
 
 @app.command("export-bvh")
