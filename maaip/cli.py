@@ -161,6 +161,10 @@ def ingest(
                 err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of its "
                                   f"{summary.frames_in} frames; retarget has nothing to fit in it",
                                   highlight=False, soft_wrap=True)
+            for actor in summary.unmapped:
+                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}): the labels of {actor} match "
+                                  "no marker set, so retarget cannot place them: ingest with --markerset FILE.toml",
+                                  highlight=False, soft_wrap=True)
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
     if result.errors:

@@ -18,7 +18,8 @@ from maaip.data.takes import read_takes
 from test_cleaning import fighters  # the synthetic two-fighter generator of the cleaning tests
 
 runner = CliRunner()
-TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed"}
+TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed",
+             "unmapped"}
 
 
 def _synthetic_c3d(path: Path, seconds: float = 4.0, burst: bool = True) -> np.ndarray:
@@ -40,7 +41,7 @@ def test_cli_json_on_a_synthetic_two_fighter_capture(tmp_path: Path) -> None:
     assert set(report) == {"takes", "errors"} and report["errors"] == []
     (take,) = report["takes"]
     assert set(take) == TAKE_KEYS
-    assert take["actors"] == ["A", "B"] and take["format"] == "c3d"
+    assert take["actors"] == ["A", "B"] and take["format"] == "c3d" and take["unmapped"] == []
     assert take["rate_in"] == 200.0 and take["rate_out"] == 30.0
     assert take["frames_in"] == 800 and take["clips"] == 1 and take["frames_out"] == 120
     (stored,) = read_takes(out)

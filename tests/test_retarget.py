@@ -4,6 +4,7 @@ two-actor interpenetration, the takes -> datasets command."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 from maaip.data.fk import body_points, forward_kinematics_qpos
-from maaip.data.markersets import load_markerset
+from maaip.data.markersets import MarkerDef, load_markerset
 from maaip.data.retarget import RetargetError, RetargetSettings, retarget_take, retarget_takes
 from maaip.data.retarget.contact import penetration
 from maaip.data.retarget.pipeline import actor_targets, bone_direction_errors, target_tree
@@ -133,6 +134,77 @@ def test_unknown_markers_and_empty_actors_are_clear_errors() -> None:
     other.actors["A"].labels = [f"X{i}" for i in range(50)]
     with pytest.raises(RetargetError, match="only 0 labels"):
         retarget_take(other)
+
+
+def without_markers(take: Take, keep: Callable[[MarkerDef], bool]) -> Take:
+    """The take with only the actor's markers that ``keep`` accepts."""
+    ms = {m.name: m for m in load_markerset(take.markerset).markers}
+    actor = take.actors["A"]
+    cols = [i for i, label in enumerate(actor.labels) if keep(ms[label.split("_", 1)[1]])]
+    actor.labels = [actor.labels[i] for i in cols]
+    actor.clips = [Clip(c.positions[:, cols], c.t0, c.rate) for c in actor.clips]
+    return take
+
+
+def test_targets_the_fit_cannot_place_are_clear_errors() -> None:
+    """An upper-body capture (no leg markers) and a pelvis with two markers are refused before
+    any fit, naming what is missing, instead of a solver error or limp legs."""
+    names, pos = markers_of(sway_motion(5))
+    upper = without_markers(marker_take("upper", {"A": pos}), lambda m: not m.body.endswith(("thigh", "shin", "foot")))
+    with pytest.raises(RetargetError, match=r"take 'upper', actor 'A': no markers on the right and left legs "
+                                            r"\(qualisys_animation puts .*\); the fit needs each leg tracked"):
+        retarget_take(upper)
+    pelvis = [m.name for m in load_markerset("qualisys_animation").markers if m.body == "pelvis"]
+    assert len(pelvis) > 2
+    two = without_markers(marker_take("two", {"A": pos}), lambda m: m.body != "pelvis" or m.name in pelvis[:2])
+    with pytest.raises(RetargetError, match=rf"only 2 of its markers are rigid with the pelvis \({pelvis[0]}, "
+                                            rf"{pelvis[1]}\); the root fit needs 3 \(qualisys_animation puts "
+                                            rf"{', '.join(pelvis[2:])} there\)"):
+        retarget_take(two)
+
+
+@pytest.mark.shared
+def test_an_upper_body_capture_is_refused_by_the_command(shared_data: Path, tmp_path: Path) -> None:
+    """The 23-marker C3D carries Plug-in Gait's upper body only: retarget says so in one line
+    naming the file (it used to end in the solver's traceback), exit 2, nothing written."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    runner = CliRunner()
+    takes, ds, duo = tmp_path / "takes.h5", tmp_path / "ds.h5", tmp_path / "duo.h5"
+    source = shared_data / "c3d" / "other" / "dec_int_23markers.c3d"
+    assert runner.invoke(app, ["ingest", str(source), "-o", str(takes)]).exit_code == 0
+    res = runner.invoke(app, ["retarget", str(takes), "--single", str(ds), "--interaction", str(duo),
+                              "--also-single"])
+    assert res.exit_code == 2, res.output
+    assert "takes.h5: take 'dec_int_23markers', actor 'actor': no markers on the right and left legs" in res.output
+    assert "RTHI" in res.output and "Traceback" not in res.output
+    assert not ds.exists() and not duo.exists()
+
+
+@pytest.mark.shared
+def test_an_actor_no_marker_set_fits_is_named_by_ingest_and_retarget(shared_data: Path, tmp_path: Path) -> None:
+    """Vicon's shoulder-study C3D matches neither built-in set: ingest keeps it as a generic actor
+    and says so; retarget explains that nothing places its labels (it used to report that a marker
+    set called 'generic' does not exist)."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    runner = CliRunner()
+    takes, ds, duo = tmp_path / "takes.h5", tmp_path / "ds.h5", tmp_path / "duo.h5"
+    res = runner.invoke(app, ["ingest", str(shared_data / "c3d" / "vicon" / "Vicon.c3d"), "-o", str(takes)])
+    assert res.exit_code == 0, res.output
+    assert "the labels of Daphnee match no marker set" in " ".join(res.stderr.split())
+    res = runner.invoke(app, ["retarget", str(takes), "--single", str(ds), "--interaction", str(duo)])
+    assert res.exit_code == 2, res.output
+    message = " ".join(res.output.split())
+    assert "takes.h5: take 'Vicon', actor 'Daphnee': its labels (Daphnee:ASISr," in message
+    assert "match no marker set (qualisys_animation, plug_in_gait)" in message and "--markerset FILE.toml" in message
+    assert not ds.exists() and not duo.exists()
+    res = runner.invoke(app, ["retarget", str(tmp_path / "none.h5"), "--single", str(ds), "--interaction", str(duo)])
+    assert res.exit_code == 2 and "none.h5: no such file" in res.output and "Traceback" not in res.output
 
 
 # two actors ---------------------------------------------------------------------------------

@@ -34,7 +34,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from maaip.data.actors import Actor, split_actors
+from maaip.data.actors import GENERIC, Actor, split_actors
 from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take
 from maaip.data.manifest import TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
@@ -77,6 +77,7 @@ class TakeSummary:
     frames_out: int
     clips: int
     removed: dict[str, int]
+    unmapped: list[str]  # actors whose labels match no marker set (retarget cannot place them)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -228,7 +229,8 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
                 actors=actor_takes, report=report)
     summary = TakeSummary(name=spec.name, source=source, format=fmt, actors=list(actor_takes), rate_in=float(rate),
                           rate_out=float(config.rate_out), frames_in=int(frames_in), frames_out=int(frames_out),
-                          clips=len(cleaning.clips), removed=removed)
+                          clips=len(cleaning.clips), removed=removed,
+                          unmapped=[n for n, a in actor_takes.items() if kind == "markers" and a.markerset == GENERIC])
     return IngestedTake(take, summary, cleaning)
 
 

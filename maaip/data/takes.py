@@ -137,10 +137,12 @@ def _dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
 def read_takes(path: Path | str) -> list[Take]:
     """Read every take of a ``takes.h5``; a file of another kind is a MaaipError."""
     path = Path(path)
+    if not path.is_file():
+        raise MaaipError(f"{path}: no such file")
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
-        raise MaaipError(f"{path}: not a readable HDF5 file ({exc})") from None
+        raise MaaipError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
     with h5:
         if h5.attrs.get("schema") != SCHEMA:
             raise MaaipError(f"{path}: not a maaip takes file (schema {h5.attrs.get('schema')!r})")

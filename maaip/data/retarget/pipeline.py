@@ -32,7 +32,8 @@ import numpy as np
 import torch
 
 from maaip.data.fk import DTYPE
-from maaip.data.markersets import load_markerset, split_label
+from maaip.data.actors import GENERIC
+from maaip.data.markersets import BUILTIN_NAMES, load_markerset, split_label
 from maaip.data.retarget import calibrate
 from maaip.data.retarget.bvh_map import (
     ORIENT_LEVER,
@@ -42,7 +43,8 @@ from maaip.data.retarget.bvh_map import (
     orientation_offsets,
     quat_wxyz_to_matrix,
 )
-from maaip.data.retarget.solve import FitSettings, Pose, Solver, Targets, fit, foot_penetration, point_errors
+from maaip.data.retarget.solve import (FitSettings, Pose, Solver, Targets, fit, foot_penetration, point_errors,
+                                      root_pelvis_points)
 from maaip.data.takes import ActorTake, Take
 from maaip.errors import MaaipError
 from maaip.sim.humanoid import BODY_NAMES
@@ -123,6 +125,11 @@ def actor_targets(take: Take, actor_name: str, actor: ActorTake, settings: Retar
     """Map an actor's labels to humanoid points (markers via the marker set, joints via a joint map)."""
     where = f"take {take.name!r}, actor {actor_name!r}"
     if take.kind == "markers":
+        if (actor.markerset or take.markerset) == GENERIC:
+            shown = ", ".join(actor.labels[:4]) + (", ..." if len(actor.labels) > 4 else "")
+            raise RetargetError(f"{where}: its labels ({shown}) match no marker set ({', '.join(BUILTIN_NAMES)}), "
+                                "so nothing says where they sit on the humanoid; ingest it with --markerset "
+                                "FILE.toml (schema in maaip/data/markersets.py)")
         try:
             mset = load_markerset(actor.markerset or take.markerset)
         except MaaipError as exc:
@@ -153,6 +160,38 @@ def actor_targets(take: Take, actor_name: str, actor: ActorTake, settings: Retar
                             np.array([j.weight for _, j in hits]), np.array([j.orient for _, j in hits]),
                             jmap.name)
     raise RetargetError(f"{where}: unknown take kind {take.kind!r} (expected 'markers' or 'joints')")
+
+
+#: The humanoid's legs, each of which needs a target: a leg without one would hang at its rest pose.
+LEGS = {side: tuple(BODY_NAMES.index(f"{side}_{part}") for part in ("thigh", "shin", "foot"))
+        for side in ("right", "left")}
+
+
+def check_coverage(at: ActorTargets, where: str, markerset: str | None = None) -> None:
+    """Refuse targets the fit cannot place: the root needs three points rigid with the pelvis
+    (a Kabsch fit), and each leg at least one target (an upper-body capture would leave the
+    fighter's legs limp). ``markerset`` (marker takes) names what is missing in the error."""
+    what = "markers" if at.kind == "markers" else "joints"
+    mset = load_markerset(markerset) if at.kind == "markers" and markerset else None
+
+    def absent(bodies: tuple[int, ...]) -> str:
+        if mset is None:
+            return ""
+        names = [m.name for b in bodies for m in mset.markers if BODY_NAMES.index(m.body) == b
+                 and m.name not in at.names]
+        return f" ({mset.name} puts {', '.join(names)} there)" if names else ""
+
+    bare = [side for side, bodies in LEGS.items() if not set(bodies) & set(at.body.tolist())]
+    if bare:
+        legs = " and ".join(bare) + (" legs" if len(bare) > 1 else " leg")
+        bodies = tuple(b for side in bare for b in LEGS[side])
+        raise RetargetError(f"{where}: no {what} on the {legs}{absent(bodies)}; the fit needs each leg "
+                            "tracked (an upper-body capture cannot drive a standing fighter)")
+    pelvis, _ = root_pelvis_points(at.body, at.local)
+    if len(pelvis) < 3:
+        have = ", ".join(at.names[i] for i in pelvis) or "none"
+        raise RetargetError(f"{where}: only {len(pelvis)} of its {what} are rigid with the pelvis ({have}); "
+                            f"the root fit needs 3{absent((BODY_NAMES.index('pelvis'),))}")
 
 
 def clip_errors(pose: Pose, targets: Targets, floor: float | None) -> dict[str, float]:
@@ -341,6 +380,7 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
         if len(at.columns) < 3:
             raise RetargetError(f"take {take.name!r}, actor {name!r}: only {len(at.columns)} labels map to "
                                 f"the humanoid ({at.source})")
+        check_coverage(at, f"take {take.name!r}, actor {name!r}", take.actors[name].markerset or take.markerset)
     positions = {name: _positions(take.actors[name], at) for name, at in prepared.items()}
     scales = {}
     for name, at in prepared.items():
@@ -458,7 +498,10 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
         if agents is not None and len(take.actors) == 2 and set(agents) != set(take.actors):
             raise RetargetError(f"{takes_path}: take {take.name!r} has actors {', '.join(take.actors)}, "
                                 f"not {', '.join(agents)} (--agents)")
-        result = retarget_take(take, settings)
+        try:
+            result = retarget_take(take, settings)
+        except RetargetError as exc:
+            raise RetargetError(f"{takes_path}: {exc}") from None
         clips: dict[str, list[MotionClip]] = {}
         for actor, fits in result.actors.items():
             clips[actor] = []

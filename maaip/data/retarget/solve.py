@@ -389,8 +389,9 @@ def kabsch(local: np.ndarray, world: np.ndarray, weight: np.ndarray) -> tuple[np
     return rot, t, ok
 
 
-def root_pelvis_points(targets: Targets) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of targets rigid with the pelvis and their pelvis-frame offsets (K, 3).
+def root_pelvis_points(body: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of targets (on bodies ``body`` at offsets ``local``) rigid with the pelvis, and
+    their pelvis-frame offsets (K, 3).
 
     A point on the pelvis, or the origin of a body attached to the pelvis (hip and waist joint
     centres do not move against the pelvis).
@@ -399,7 +400,7 @@ def root_pelvis_points(targets: Targets) -> tuple[np.ndarray, np.ndarray]:
 
     tree = kinematic_tree()
     idx, pts = [], []
-    for m, (b, loc) in enumerate(zip(targets.body.tolist(), targets.local.numpy())):
+    for m, (b, loc) in enumerate(zip(np.asarray(body).tolist(), np.asarray(local))):
         if b == 0:
             idx.append(m)
             pts.append(loc)
@@ -411,7 +412,7 @@ def root_pelvis_points(targets: Targets) -> tuple[np.ndarray, np.ndarray]:
 
 def initial_pose(targets: Targets) -> Pose:
     """Root from a Kabsch fit of the pelvis-rigid targets, hinges at zero (the rest pose)."""
-    idx, local = root_pelvis_points(targets)
+    idx, local = root_pelvis_points(targets.body.numpy(), targets.local.numpy())
     if len(idx) < 3:
         raise ValueError(f"only {len(idx)} targets are rigid with the pelvis; the root fit needs 3")
     world = targets.position[:, idx].numpy()
