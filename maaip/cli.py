@@ -10,6 +10,7 @@ import typer
 from rich import box
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from maaip.errors import MaaipError
 
@@ -18,8 +19,9 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
-console = Console()
-err_console = Console(stderr=True)
+# No markup: what we print holds the user's paths, labels and TOML keys, which may hold [brackets].
+console = Console(markup=False)
+err_console = Console(stderr=True, markup=False)
 
 
 @app.callback()
@@ -27,9 +29,15 @@ def _root() -> None:
     """maaip: ingest -> retarget -> train -> report."""
 
 
+def say(label: str, message: str) -> None:
+    """One ``error:`` or ``note:`` line on stderr, the label coloured."""
+    style = "bold red" if label == "error" else "yellow"
+    err_console.print(Text.assemble((f"{label}:", style), " ", message), highlight=False, soft_wrap=True)
+
+
 def fail(message: str) -> None:
     """Print one error line and exit 2 (bad input)."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    say("error", message)
     raise typer.Exit(2)
 
 
@@ -136,7 +144,7 @@ def ingest(
         def on_done(summary, error) -> None:
             progress.advance(task)
             if error is not None:
-                err_console.print(f"[bold red]error:[/] {error['error']}", highlight=False, soft_wrap=True)
+                say("error", error["error"])
             elif not as_json:
                 table = Table(title=f"{summary.name} ({summary.format}, {summary.source})")
                 for column in ("actors", "frames in", "frames out", "clips", "removed (frames)"):
@@ -158,18 +166,16 @@ def ingest(
     else:
         for summary in result.takes:
             if not summary.clips:
-                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}) kept no clip of its "
-                                  f"{summary.frames_in} frames; retarget has nothing to fit in it",
-                                  highlight=False, soft_wrap=True)
+                say("note", f"{summary.name} ({summary.source}) kept no clip of its {summary.frames_in} frames; "
+                            "retarget has nothing to fit in it")
             for actor in summary.unmapped:
-                err_console.print(f"[yellow]note:[/] {summary.name} ({summary.source}): the labels of {actor} match "
-                                  "no marker set, so retarget cannot place them: ingest with --markerset FILE.toml",
-                                  highlight=False, soft_wrap=True)
+                say("note", f"{summary.name} ({summary.source}): the labels of {actor} match no marker set, so "
+                            "retarget cannot place them: ingest with --markerset FILE.toml")
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
     if result.errors:
         if result.output is None and not as_json:
-            err_console.print("error: no input could be read; nothing written", highlight=False)
+            say("error", "no input could be read; nothing written")
         raise typer.Exit(2)
 
 

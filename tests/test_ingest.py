@@ -91,6 +91,27 @@ def test_nothing_readable_writes_nothing(tmp_path: Path) -> None:
     assert not out.exists() and not list(tmp_path.glob(".takes.h5*"))
     missing = runner.invoke(app, ["ingest", str(tmp_path / "nowhere"), "-o", str(out)])
     assert missing.exit_code == 2 and "nowhere" in missing.stderr
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "notes.txt").write_text("no capture here")
+    empty = runner.invoke(app, ["ingest", str(tmp_path / "empty"), "-o", str(out)])
+    assert empty.exit_code == 2, empty.output  # it used to exit 0 saying nothing
+    assert "empty: no capture file (.c3d, .tsv, .bvh) in it; nothing written" in " ".join(empty.stderr.split())
+    assert not out.exists()
+
+
+def test_bad_options_and_bracketed_paths(tmp_path: Path) -> None:
+    """A negative --max-gap-ms is refused; a folder named with [brackets] is printed as it is
+    (rich would read '[ird]' as markup and drop it)."""
+    folder = tmp_path / "we[ird]"
+    folder.mkdir()
+    _synthetic_c3d(folder / "spar.c3d", burst=False)
+    out = folder / "t.h5"
+    bad = runner.invoke(app, ["ingest", str(folder), "-o", str(out), "--max-gap-ms", "-1"])
+    assert bad.exit_code == 2 and "the longest gap to fill must be 0 or more, got -1 ms" in bad.stderr
+    assert not out.exists()
+    result = runner.invoke(app, ["ingest", str(folder), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"wrote 1 take to {out}" in " ".join(result.stdout.split())
 
 
 def test_sample_masks_score_a_known_corruption(tmp_path: Path) -> None:

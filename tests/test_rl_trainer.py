@@ -39,6 +39,18 @@ def datasets(tmp_path_factory) -> tuple[Path, Path]:
     return make_datasets(tmp_path_factory.mktemp("data"))
 
 
+def test_a_config_error_is_printed_whole(datasets, tmp_path: Path) -> None:
+    """'[foo]' in an error is the user's text, not rich markup (it used to read 'unknown section ')."""
+    ds, duo = datasets
+    config_path = tmp_path / "bad.toml"
+    config_path.write_text("foo = 1\n")
+    run_dir = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), "--config",
+                                      str(config_path), "--out", str(run_dir)])
+    assert result.exit_code == 2 and "bad.toml: unknown section [foo]" in result.stderr
+    assert not run_dir.exists()
+
+
 def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     ds, duo = datasets
     config_path = tmp_path / "tiny.toml"

@@ -36,7 +36,7 @@ import numpy as np
 
 from maaip.data.actors import GENERIC, Actor, split_actors
 from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take
-from maaip.data.manifest import TakeSpec, discover_inputs
+from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
 from maaip.data.takes import ActorTake, Clip, Take, write_takes
@@ -250,8 +250,13 @@ def ingest(
     config = config or IngestConfig()
     if config.rate_out <= 0:
         raise IngestError(f"output rate must be positive, got {config.rate_out}")
+    if config.cleaning.max_gap_s < 0:
+        raise IngestError(f"the longest gap to fill must be 0 or more, got {config.cleaning.max_gap_s * 1000:g} ms")
     markerset = load_markerset(config.markerset) if config.markerset else None
     specs = discover_inputs([Path(p) for p in paths])
+    if not specs:
+        raise IngestError(f"{', '.join(str(p) for p in paths)}: no capture file ({', '.join(CAPTURE_EXTENSIONS)}) "
+                          "in it; nothing written")
     takes: list[Take] = []
     summaries: list[TakeSummary] = []
     errors: list[dict[str, str]] = []
