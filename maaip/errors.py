@@ -10,6 +10,10 @@ class MaaipError(Exception):
     """A problem with the user's input; the message names the file and the problem."""
 
 
+class OutputError(MaaipError):
+    """An output path cannot be written (a file where a folder should be, no permission...)."""
+
+
 def read_toml(path: Path | str, what: str, error: type[MaaipError] = MaaipError) -> dict:
     """Parse a TOML file; a missing, unreadable or malformed file is ``error`` with one line
     ``"<path>: cannot read <what> (<reason>)"`` or ``"<path>: invalid TOML: <parser message>"``."""

@@ -61,12 +61,17 @@ def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
         (["render", str(datasets["ds"]), "--clip", "nope", "-o", str(tmp_path / "a.mp4")], "no clip named 'nope' (clips: solo/0, solo/1)"),
         (["render", str(datasets["ds"]), "--clip", "7", "-o", str(tmp_path / "a.mp4")], "clip index 7 is out of range"),
         (["render", str(tmp_path / "none.h5"), "-o", str(tmp_path / "a.mp4")], "no such file"),
+        (["render", str(datasets["duo"]), "--frames", "0", "-o", str(tmp_path / "a.mp4")],
+         "--frames must be at least 1, got 0"),  # it used to render one frame anyway
+        (["render", str(datasets["duo"]), "--fps", "0", "-o", str(tmp_path / "a.mp4")], "--fps must be positive"),
+        (["render", str(datasets["duo"]), "--width", "0", "-o", str(tmp_path / "a.mp4")],
+         "frame size must be even and at least 16 x 16, got 0 x 480"),
     ]
     for args, message in cases:
         result = runner.invoke(app, args)
         assert result.exit_code == 2, (args, result.output)
         assert message in " ".join(result.stderr.split()), result.stderr
-        assert "Traceback" not in result.output
+        assert "Traceback" not in result.output and "Warning" not in result.output, result.output
     assert not (tmp_path / "a.mp4").exists()
 
 

@@ -408,3 +408,29 @@ def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(run
     bad = runner.invoke(app, [*args, "--on-fall", "sideways"])
     assert bad.exit_code == 2 and "sideways" in bad.output and "Traceback" not in bad.output
     assert len(bad.output.strip().splitlines()) == 1
+
+
+def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path) -> None:
+    """A file where a folder goes (``--out ds.h5``) or a folder where a file goes: each command
+    says which, exit 2, no traceback, and the file in the way is untouched."""
+    in_the_way = tmp_path / "ds.h5"
+    in_the_way.write_bytes(b"the user's data")
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    run = str(runs["none"])
+    cases = [
+        (["report", "damage", run, "--episodes", "1", "--length", "5", "--out", str(in_the_way)],
+         f"{in_the_way}: cannot write: it is a file, not a folder"),
+        (["report", "curves", run, "-o", str(in_the_way / "c.png")], f"{in_the_way}: cannot write: it is a file"),
+        (["render", run, "--frames", "2", "--width", "64", "--height", "48", "-o", str(in_the_way / "frames")],
+         f"{in_the_way}: cannot write: it is a file, not a folder"),
+        (["export", run, "-o", str(folder)], f"{folder}: cannot write: it is a folder, not a file"),
+        (["train", "--single", str(runs["ds"]), "--interaction", str(runs["duo"]), "--iterations", "1",
+          "--out", str(in_the_way / "run")], f"{in_the_way / 'run'}: cannot write: {in_the_way} is a file, not a folder"),
+    ]
+    for args, message in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert message in " ".join(result.stderr.split()), (args, result.stderr)
+        assert "Traceback" not in result.output
+    assert in_the_way.read_bytes() == b"the user's data" and list(folder.iterdir()) == []

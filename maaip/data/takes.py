@@ -29,7 +29,7 @@ import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, OutputError
 
 SCHEMA = "maaip.takes"
 SCHEMA_VERSION = 1
@@ -75,15 +75,44 @@ class Take:
     report: dict[str, Any] = field(default_factory=dict)
 
 
+def cannot_write(target: Path, exc: OSError, folder: bool = False) -> OutputError:
+    """The one-line error for an unwritable ``target`` (a file, or a ``folder``), naming the file
+    that stands where a folder should (the usual cause: ``--out ds.h5``)."""
+    for parent in (target, *target.parents):
+        if parent.exists():
+            if parent == target and target.is_dir() != folder:
+                return OutputError(f"{target}: cannot write: it is a "
+                                   f"{'file, not a folder' if folder else 'folder, not a file'}")
+            if not parent.is_dir():
+                return OutputError(f"{target}: cannot write: {parent} is a file, not a folder")
+            break
+    return OutputError(f"{target}: cannot write ({exc.strerror or exc})")
+
+
+def make_folder(path: Path | str) -> Path:
+    """``path`` as a folder, made with its parents if missing; :class:`OutputError` if it cannot be."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise cannot_write(path, exc, folder=True) from None
+    return path
+
+
 @contextmanager
 def atomic_path(target: Path | str) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
-    On any exception the temporary file is removed and ``target`` is left untouched.
+    On any exception the temporary file is removed and ``target`` is left untouched; a path
+    that cannot be written (a file where its folder should be, a folder at ``target``) is an
+    :class:`~maaip.errors.OutputError`.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    make_folder(target.parent)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:  # e.g. a read-only folder: the user's path, not a bug
+        raise cannot_write(target, exc) from None
     os.close(fd)
     tmp = Path(tmp_name)
     # mkstemp makes the file private (0600); give it the mode a plain open() would have.
@@ -92,7 +121,10 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
     os.chmod(tmp, 0o666 & ~umask)
     try:
         yield tmp
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:  # e.g. a folder already at ``target``
+            raise cannot_write(target, exc) from None
     finally:
         if tmp.exists():
             tmp.unlink()

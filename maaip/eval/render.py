@@ -60,7 +60,7 @@ import mujoco  # noqa: E402  (after MUJOCO_GL is set)
 import numpy as np  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
 
-from maaip.data.takes import atomic_path  # noqa: E402
+from maaip.data.takes import atomic_path, make_folder  # noqa: E402
 from maaip.errors import MaaipError  # noqa: E402
 from maaip.sim.humanoid import QPOS_SIZE  # noqa: E402
 from maaip.sim.scene import POLICY_HZ, Scene, build_scene  # noqa: E402
@@ -150,12 +150,17 @@ def _gl_context(width: int, height: int):  # noqa: ANN202  (a backend-specific c
     return context
 
 
+def check_frame_size(width: int, height: int) -> None:
+    """Frames must be even-sized (yuv420p video) and at least 16 x 16."""
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise RenderError(f"frame size must be even and at least 16 x 16, got {width} x {height}")
+
+
 class OffscreenRenderer:
     """RGB frames of a model, offscreen; use as a context manager (it owns a GL context)."""
 
     def __init__(self, model: mujoco.MjModel, width: int, height: int, shadows: bool = False) -> None:
-        if width < 16 or height < 16 or width % 2 or height % 2:
-            raise RenderError(f"frame size must be even and at least 16 x 16, got {width} x {height}")
+        check_frame_size(width, height)
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, height)
         self.model = model
@@ -303,7 +308,7 @@ def _write_png_dir(frames: Iterable[np.ndarray], output: Path) -> None:
 
     if output.exists() and not output.is_dir():
         raise RenderError(f"{output}: exists and is not a directory")
-    output.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(output.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent))
     try:
         count = 0
@@ -386,17 +391,20 @@ def render_source(
     from maaip.eval.clips import select_motion
 
     source = Path(source)
+    _check_output(output)  # before any rollout: a wrong request fails at once
+    check_frame_size(width, height)
+    if max_frames is not None and max_frames < 1:
+        raise RenderError(f"--frames must be at least 1, got {max_frames}")
+    if fps is not None and not fps > 0:
+        raise RenderError(f"--fps must be positive, got {fps:g}")
     if source.is_dir():
         return _render_run(source, output, fps=fps, width=width, height=height, max_frames=max_frames,
                            shadows=shadows)
-    _check_output(output)
     motion = select_motion(source, clip)
     rate = float(fps) if fps is not None else motion.rate
-    if rate <= 0:
-        raise RenderError(f"fps must be positive, got {rate}")
     qpos = retime(motion.qpos, motion.rate, rate)
     if max_frames is not None:
-        qpos = qpos[: max(int(max_frames), 1)]
+        qpos = qpos[: int(max_frames)]
     render_states(qpos, output, rate, width=width, height=height, shadows=shadows)
     return RenderSummary(str(output), motion.label, len(qpos), rate, qpos.shape[1])
 
@@ -406,9 +414,8 @@ def _render_run(run: Path, output: Path | str, *, fps: float | None, width: int,
     """One seeded bout of the run's policy (deterministic means), damage flashes on."""
     from maaip.eval.reports import rollout_run
 
-    _check_output(output)
     steps = int(max_frames) if max_frames is not None else 300
-    record = rollout_run(run, n_envs=1, steps=max(steps, 1), seed=0)
+    record = rollout_run(run, n_envs=1, steps=steps, seed=0)
     rate = float(fps) if fps is not None else record.rate
     qpos = retime(record.qpos[:, 0], record.rate, rate)
     damage = retime(record.received[:, 0], record.rate, rate)

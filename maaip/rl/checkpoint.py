@@ -39,10 +39,10 @@ def save_checkpoint(run_dir: Path | str, state: dict[str, Any], iteration: int, 
     Beyond the newest ``keep`` snapshots (0: all), only those of iterations that are multiples
     of ``keep_every`` (0: none) are kept.
     """
-    from maaip.data.takes import atomic_path
+    from maaip.data.takes import atomic_path, make_folder
 
     folder = checkpoint_dir(run_dir)
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder)
     last = folder / LAST
     with atomic_path(last) as tmp:
         torch.save(state, tmp)
@@ -87,10 +87,10 @@ def rank_state_path(run_dir: Path | str, rank: int) -> Path:
 
 def write_rank_state(run_dir: Path | str, rank: int, iteration: int, state: dict[str, Any]) -> None:
     """Atomically write rank ``rank``'s own state at ``iteration``."""
-    from maaip.data.takes import atomic_path
+    from maaip.data.takes import atomic_path, make_folder
 
     path = rank_state_path(run_dir, rank)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(path.parent)
     with atomic_path(path) as tmp:
         torch.save({"format": "maaip-rank-state", "rank": rank, "iteration": iteration, **state}, tmp)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from maaip.data.takes import atomic_path
+from maaip.data.takes import atomic_path, make_folder
 
 DISC_TERMS = ("loss", "acc_demo", "acc_agent", "logit_demo", "logit_agent", "grad_penalty", "reward")
 
@@ -40,7 +40,7 @@ class RunLogger:
             return
         from torch.utils.tensorboard import SummaryWriter
 
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        make_folder(self.run_dir)
         self._writer = SummaryWriter(log_dir=str(self.run_dir / "tb"))
         if not self.csv_path.exists():
             with self.csv_path.open("w", newline="") as fh:
