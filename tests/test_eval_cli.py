@@ -110,3 +110,13 @@ def test_report_curves_and_imitation(datasets, tmp_path) -> None:
     result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["duo"]),
                                  "--interaction", str(datasets["duo"])])
     assert result.exit_code == 2 and "expected the single one" in result.stderr
+
+
+def test_a_dataset_given_where_a_run_goes_is_named(datasets, tmp_path) -> None:
+    for args in (["export", str(datasets["ds"]), "-o", str(tmp_path / "f.onnx")],
+                 ["train", "--resume", str(datasets["duo"])]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, result.output
+        assert "not a maaip checkpoint (give a run folder or its .pt file" in " ".join(result.stderr.split())
+        assert "Traceback" not in result.output
+    assert not (tmp_path / "f.onnx").exists()

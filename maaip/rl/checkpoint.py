@@ -78,7 +78,8 @@ def load_checkpoint(path: Path | str, map_location: str = "cpu") -> dict[str, An
     try:
         return torch.load(path, map_location=map_location, weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise CheckpointError(f"{path}: unreadable checkpoint ({exc})") from None
+        raise CheckpointError(f"{path}: not a maaip checkpoint (give a run folder or its .pt file; "
+                              f"{' '.join(str(exc).split())})") from None
 
 
 def rank_state_path(run_dir: Path | str, rank: int) -> Path:
