@@ -25,3 +25,13 @@ def read_toml(path: Path | str, what: str, error: type[MaaipError] = MaaipError)
         raise error(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: invalid TOML: {' '.join(str(exc).split())}") from None
+
+
+def require_file(path: Path | str, error: type[MaaipError] = MaaipError) -> Path:
+    """``path`` if it is a file; else ``error`` saying it is missing or is a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{path}: is a folder, not a file")
+    if not path.is_file():
+        raise error(f"{path}: no such file")
+    return path

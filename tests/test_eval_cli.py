@@ -120,3 +120,15 @@ def test_a_dataset_given_where_a_run_goes_is_named(datasets, tmp_path) -> None:
         assert "not a maaip checkpoint (give a run folder or its .pt file" in " ".join(result.stderr.split())
         assert "Traceback" not in result.output
     assert not (tmp_path / "f.onnx").exists()
+
+
+def test_a_folder_given_where_a_file_goes_is_named(datasets, tmp_path) -> None:
+    """It used to read 'no such file' for a folder that is plainly there."""
+    folder = str(datasets["root"])
+    for args in (["inspect", folder], ["export-bvh", folder, "-o", str(tmp_path / "c.bvh")],
+                 ["retarget", folder, "--single", str(tmp_path / "a.h5"), "--interaction", str(tmp_path / "b.h5")],
+                 ["train", "--single", folder, "--interaction", str(datasets["duo"]), "--out", str(tmp_path / "r")]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert f"{folder}: is a folder, not a file" in " ".join(result.stderr.split()), (args, result.stderr)
+    assert list(tmp_path.iterdir()) == []

@@ -31,7 +31,7 @@ import numpy as np
 
 from maaip import __version__
 from maaip.data.takes import atomic_path
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, require_file
 from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
 from maaip.sim.kinematics import body_states_from_motion, motion_qvel
 from maaip.sim.observations import FULL_SIZE, FULL_SPEC, SELF_SIZE, BodyStates, observe, observe_self
@@ -235,9 +235,7 @@ def _read_attrs(h5: h5py.File) -> dict[str, Any]:
 
 
 def _open(path: Path | str, schema: str) -> tuple[h5py.File, dict[str, Any]]:
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: no such file")
+    path = require_file(path, DatasetError)
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:

@@ -10,12 +10,12 @@ import numpy as np
 
 from maaip.data import datasets, takes
 from maaip.data.datasets import DatasetError
+from maaip.errors import require_file
 from maaip.sim.observations import FULL_SPEC
 
 
 def _kind(path: Path) -> str:
-    if not path.is_file():
-        raise DatasetError(f"{path}: no such file")
+    require_file(path, DatasetError)
     try:
         with h5py.File(path, "r") as h5:
             schema = h5.attrs.get("schema")

@@ -29,7 +29,7 @@ import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.errors import MaaipError, OutputError
+from maaip.errors import MaaipError, OutputError, require_file
 
 SCHEMA = "maaip.takes"
 SCHEMA_VERSION = 1
@@ -168,9 +168,7 @@ def _dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
 
 def read_takes(path: Path | str) -> list[Take]:
     """Read every take of a ``takes.h5``; a file of another kind is a MaaipError."""
-    path = Path(path)
-    if not path.is_file():
-        raise MaaipError(f"{path}: no such file")
+    path = require_file(path)
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 
 from maaip.data.datasets import SCHEMA_INTERACTION, SCHEMA_SINGLE, DatasetError, read_interaction, read_single
+from maaip.errors import require_file
 
 _SHOWN_NAMES = 6
 
@@ -42,9 +43,7 @@ class SelectedMotion:
 
 def dataset_kind(path: Path | str) -> str:
     """"single" (ds.h5) or "interaction" (duo.h5), read from the file's schema attribute."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: no such file")
+    path = require_file(path, DatasetError)
     try:
         with h5py.File(path, "r") as h5:
             schema = h5.attrs.get("schema", "")

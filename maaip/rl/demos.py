@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, require_file
 
 SELF_SIZE = 223
 FULL_SIZE = 274
@@ -77,9 +77,8 @@ def load_demonstrations(single_path: Path | str, interaction_paths: list[Path | 
     paths = [Path(p) for p in interaction_paths]
     if len(paths) not in (1, 2):
         raise DemonstrationError("give one interaction dataset, or one per fighter")
-    for p in [single_path, *paths]:
-        if not p.is_file():
-            raise DemonstrationError(f"{p}: no such dataset file")
+    for p in [single_path, *paths]:  # all of them before reading any
+        require_file(p, DemonstrationError)
     single = read_single(single_path)
     _check_hash(single_path, single.attrs, FULL_SPEC.hash)
     inters = []
