@@ -492,7 +492,7 @@ def main() -> None:
                 raw = work / "raw"
                 subprocess.run([sys.executable, "-m", "maaip", "synth", "-o", str(raw), "--seconds",
                                 str(args.synth_seconds), "--shadow-seconds", str(max(4.0, args.synth_seconds / 3)),
-                                "--seed", str(args.synth_seed)], check=True, stdout=subprocess.DEVNULL)
+                                "--seed", str(args.synth_seed), "--force"], check=True, stdout=subprocess.DEVNULL)
             single, duo = prepare_datasets(work, raw)
             print(f"datasets: {single}, {duo} ({time.perf_counter() - t0:.0f} s)")
             demos = load_demonstrations(single, [duo])

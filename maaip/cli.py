@@ -247,13 +247,15 @@ def synth(
     seconds: Annotated[float, typer.Option(help="Length of the two-fighter sparring take (s, >= 6).")] = 20.0,
     shadow_seconds: Annotated[float, typer.Option(help="Length of the shadow-boxing take (s, >= 4).")] = 10.0,
     seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).")] = 0,
+    force: Annotated[bool, typer.Option("--force", help="Replace spar.c3d, shadow.c3d and their truth "
+                                                        "if the folder has them.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Write synthetic Qualisys captures (sparring + shadow boxing, 200 Hz C3D) with ground truth."""
     from maaip.data.synth import synthesize
 
     try:
-        takes = synthesize(output, seconds, shadow_seconds, seed)
+        takes = synthesize(output, seconds, shadow_seconds, seed, overwrite=force)
     except MaaipError as exc:
         fail(str(exc))
     if as_json:

@@ -210,6 +210,18 @@ def test_cli_writes_takes_and_rejects_bad_settings(tmp_path):
     (tmp_path / "file").write_text("x")
     clash = runner.invoke(app, ["synth", "-o", str(tmp_path / "file"), "--seconds", "6", "--shadow-seconds", "4"])
     assert clash.exit_code == 2 and "not a folder" in clash.output
+    # a folder that holds a capture of the same name: left as it is unless --force
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "spar.c3d").write_bytes(b"the user's own recording")
+    kept = runner.invoke(app, ["synth", "-o", str(mine), "--seconds", "6", "--shadow-seconds", "4"])
+    assert kept.exit_code == 2, kept.output
+    assert f"{mine / 'spar.c3d'}: already exists; nothing written (--force replaces" in " ".join(kept.stderr.split())
+    assert (mine / "spar.c3d").read_bytes() == b"the user's own recording" and len(list(mine.iterdir())) == 1
+    again = runner.invoke(app, ["synth", "-o", str(tmp_path / "out"), "--seconds", "6", "--shadow-seconds", "4",
+                                "--force", "--json"])
+    assert again.exit_code == 0, again.output
+    assert json.loads(again.stdout)["takes"] == takes  # same seed, same files
 
 
 def _detection(c3d_path: Path, truth_path: Path) -> dict[str, float]:

@@ -239,15 +239,29 @@ def clean_markers(truth: Truth) -> np.ndarray:
     return out
 
 
+#: The takes :func:`synthesize` writes, by file stem.
+TAKE_NAMES: tuple[str, ...] = ("spar", "shadow")
+
+
 def synthesize(out_dir: str | os.PathLike[str], seconds: float = 20.0, shadow_seconds: float = 10.0,
-               seed: int = 0) -> list[dict]:
-    """Write the sparring and the shadow-boxing take with their truth; return one summary per take."""
+               seed: int = 0, overwrite: bool = False) -> list[dict]:
+    """Write the sparring and the shadow-boxing take with their truth; return one summary per take.
+
+    Files already there are replaced only with ``overwrite``: the folder may hold the user's own
+    captures (raw_mocap/ invites them), and one may be called ``spar.c3d``.
+    """
     _check_seconds(seconds, 6.0, "sparring take: --seconds")
     _check_seconds(shadow_seconds, 4.0, "shadow take: --shadow-seconds")
     folder = Path(out_dir)
     if folder.exists() and not folder.is_dir():
         raise SynthError(f"{folder}: exists and is not a folder")
+    there = [p for name in TAKE_NAMES for p in (folder / f"{name}.c3d", folder / f"{name}{TRUTH_SUFFIX}")
+             if p.exists()]
+    if there and not overwrite:
+        raise SynthError(f"{there[0]}: already exists; nothing written (--force replaces "
+                         f"{', '.join(f'{n}.c3d' for n in TAKE_NAMES)} and their truth)")
     takes = [make_spar(seconds, seed), make_shadow(shadow_seconds, seed)]  # both built before any write
+    assert tuple(t.name for t in takes) == TAKE_NAMES
     out = []
     for take in takes:
         try:
