@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, require_distinct
 
 app = typer.Typer(
     help="Motion capture of fighters -> clean datasets -> two physics-based fighters (MAAIP).",
@@ -201,6 +201,7 @@ def retarget(
             fail(f"--agents {agents!r}: give two different actor names, e.g. A,B")
         pair = (names[0], names[1])
     try:
+        require_distinct([single, interaction], [takes])  # before minutes of fitting
         with Progress(console=err_console, transient=True, disable=as_json) as progress:
             task = progress.add_task("retarget", total=None)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 
@@ -35,3 +36,18 @@ def require_file(path: Path | str, error: type[MaaipError] = MaaipError) -> Path
     if not path.is_file():
         raise error(f"{path}: no such file")
     return path
+
+
+def require_distinct(outputs: Sequence[Path | str], inputs: Sequence[Path | str] = (),
+                     error: type[MaaipError] = MaaipError) -> None:
+    """Refuse an output path that is one of the command's inputs or another of its outputs: writing
+    it would replace what the user gave (``-o spar.c3d``) or the output written just before."""
+    given = {Path(p).resolve() for p in inputs}
+    written: set[Path] = set()
+    for output in outputs:
+        key = Path(output).resolve()
+        if key in given:
+            raise error(f"{output}: is also an input of this command; nothing written (give another output path)")
+        if key in written:
+            raise error(f"{output}: is given for two outputs; nothing written (give each its own path)")
+        written.add(key)

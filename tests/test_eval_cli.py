@@ -92,6 +92,10 @@ def test_export_bvh_of_either_fighter_recovers_its_joints(datasets, tmp_path) ->
     assert result.exit_code == 2 and "--fighter 1 is not in 0" in result.stderr
     result = runner.invoke(app, ["export-bvh", str(datasets["root"] / "ds.h5"), "-o", str(tmp_path / "s.bvh")])
     assert result.exit_code == 0 and "solo/0" in result.stdout
+    before = datasets["ds"].read_bytes()
+    result = runner.invoke(app, ["export-bvh", str(datasets["ds"]), "-o", str(datasets["ds"])])
+    assert result.exit_code == 2 and "ds.h5: is also an input of this command" in " ".join(result.stderr.split())
+    assert datasets["ds"].read_bytes() == before
 
 
 def test_report_curves_and_imitation(datasets, tmp_path) -> None:

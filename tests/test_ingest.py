@@ -199,3 +199,15 @@ def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:
     result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(tmp_path / "out")])
     assert result.exit_code == 2 and "cannot write" in result.stderr and "Traceback" not in result.stderr
     assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
+    """`-o spar.c3d` used to replace the capture with the takes file."""
+    capture = tmp_path / "spar.c3d"
+    _synthetic_c3d(capture, burst=False)
+    before = capture.read_bytes()
+    for output in (capture, tmp_path / "." / "spar.c3d"):
+        result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(output)])
+        assert result.exit_code == 2, result.output
+        assert f"{output}: is also an input of this command; nothing written" in " ".join(result.stderr.split())
+    assert capture.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["spar.c3d"]

@@ -394,6 +394,14 @@ def test_retarget_refuses_takes_with_nothing_to_fit(tmp_path: Path) -> None:
     assert res.exit_code == 2
     assert "takes.h5: nothing to retarget" in res.output and "Traceback" not in res.output
     assert not ds.exists() and not duo.exists()
+    # outputs that would replace the takes file, or each other, are refused before any fit
+    before = path.read_bytes()
+    for single, interaction, message in ((path, duo, "takes.h5: is also an input of this command"),
+                                         (ds, ds, "ds.h5: is given for two outputs")):
+        res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(single), "--interaction",
+                                       str(interaction)])
+        assert res.exit_code == 2 and message in " ".join(res.output.split()), res.output
+    assert path.read_bytes() == before and not ds.exists() and not duo.exists()
 
 
 @pytest.mark.slow

@@ -40,7 +40,7 @@ from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
 from maaip.data.takes import ActorTake, Clip, Take, write_takes
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, require_distinct
 
 
 class IngestError(MaaipError, ValueError):
@@ -257,6 +257,7 @@ def ingest(
     if not specs:
         raise IngestError(f"{', '.join(str(p) for p in paths)}: no capture file ({', '.join(CAPTURE_EXTENSIONS)}) "
                           "in it; nothing written")
+    require_distinct([output], [f for spec in specs for f in spec.files], IngestError)
     takes: list[Take] = []
     summaries: list[TakeSummary] = []
     errors: list[dict[str, str]] = []
