@@ -24,8 +24,19 @@ console = Console(markup=False)
 err_console = Console(stderr=True, markup=False)
 
 
+def _print_version(asked: bool) -> None:
+    if asked:
+        from importlib.metadata import version
+
+        typer.echo(f"maaip {version('maaip')}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                          help="Print maaip's version and exit.")] = False,
+) -> None:
     """maaip: ingest -> retarget -> train -> report."""
 
 
