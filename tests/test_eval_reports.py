@@ -434,3 +434,11 @@ def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path
         assert message in " ".join(result.stderr.split()), (args, result.stderr)
         assert "Traceback" not in result.output
     assert in_the_way.read_bytes() == b"the user's data" and list(folder.iterdir()) == []
+
+
+def test_a_run_given_twice_is_refused_before_any_episode(runs, tmp_path) -> None:
+    run = runs["none"]
+    result = runner.invoke(app, ["report", "damage", str(run), f"{run}/", "--out", str(tmp_path / "rep")])
+    assert result.exit_code == 2, result.output
+    assert f"{run}/: given twice (as {run} too); give each run once" in " ".join(result.stderr.split())
+    assert not (tmp_path / "rep").exists()
