@@ -495,6 +495,10 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
         _print_results(results, [("heading_return", "return"), ("falls", "falls")],
                        f"Average normalised heading return ({episodes} episodes x {length} steps "
                        f"from {results[0].starts})", caption=falls)
+        for r in results:
+            if r.control != "heading":
+                say("note", f"{r.run} was trained with control {r.control!r}, not on the heading task: its policy "
+                            "never sees the target, so its return is a baseline, not a result")
     else:
         _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
                                  ("episodes_hit", "hit"), ("falls", "falls")],

@@ -324,6 +324,13 @@ def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
                                 "--out", str(tmp_path)])
     assert table.exit_code == 0, table.output
     assert f"{heading_run['distance_m']:.2f} m apart on average" in table.output
+    assert "not on the heading task" not in table.stderr
+    # A run trained without the task is scored too, as a baseline, and the note says so.
+    plain = runner.invoke(app, ["report", "heading", str(runs["none"]), "--episodes", "2", "--length", "20",
+                                "--out", str(tmp_path / "plain")])
+    assert plain.exit_code == 0, plain.output
+    assert (f"note: {runs['none']} was trained with control 'none', not on the heading task"
+            in " ".join(plain.stderr.split()))
     header, row = (tmp_path / "heading.csv").read_text().splitlines()[:2]
     assert "distance_m" in header and "closest_m" in header and "bout_steps" in header
     # A heading-conditioned policy cannot be scored on damage without its targets.
