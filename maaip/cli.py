@@ -222,7 +222,7 @@ def retarget(
             clips, pairs, report = retarget_takes(takes, also_single=also_single, agents=pair, progress=on_progress)
         attrs = {"sources": report["sources"], "settings": report["settings"]}
         summary = {"clips": report["clips"], "single": {"clips": 0, "transitions": 0},
-                   "interaction": {"clips": 0, "transitions": 0}}
+                   "interaction": {"clips": 0, "transitions": 0}, "errors": report["errors"]}
         if clips:
             ds = build_single(clips, attrs)
             write_single(single, ds)
@@ -235,7 +235,13 @@ def retarget(
         fail(str(exc))
     if as_json:
         typer.echo(json.dumps(summary))
+        if report["errors"]:
+            raise typer.Exit(2)
         return
+    for error in report["errors"]:  # takes skipped, as ingest skips a bad file
+        say("error", error["error"])
+    if not clips and not pairs:
+        fail(f"{takes}: no take could be retargeted; nothing written")
     table = Table(title=f"retarget: {takes}")
     for column in ("take", "actor", "clip", "frames", "RMSE (mm)", "max (mm)", "foot pen. (mm)"):
         table.add_column(column)
@@ -251,6 +257,8 @@ def retarget(
             missing = {"single": "no single-actor clips (--also-single adds the actors of two-actor takes)",
                        "interaction": "no two-actor pair of clips"}[key]
             console.print(f"{missing}: {path} not written")
+    if report["errors"]:
+        raise typer.Exit(2)
 
 
 @app.command()

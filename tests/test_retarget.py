@@ -163,6 +163,31 @@ def test_targets_the_fit_cannot_place_are_clear_errors() -> None:
         retarget_take(two)
 
 
+def test_a_take_that_cannot_be_fitted_is_skipped_and_the_others_written(tmp_path: Path) -> None:
+    """As ingest skips a bad file: the upper-body take is named on stderr, the good one is
+    written (its dataset lists only it as a source), exit 2."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+    from maaip.data.datasets import read_single
+
+    _, pos = markers_of(sway_motion(6))
+    good = marker_take("good", {"A": pos})
+    upper = without_markers(marker_take("upper", {"A": pos}), lambda m: not m.body.endswith(("thigh", "shin", "foot")))
+    path, ds, duo = tmp_path / "takes.h5", tmp_path / "ds.h5", tmp_path / "duo.h5"
+    write_takes(path, [upper, good])
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(ds), "--interaction", str(duo)])
+    assert res.exit_code == 2, res.output
+    assert "takes.h5: take 'upper', actor 'A': no markers on the right and left legs" in " ".join(res.stderr.split())
+    assert "wrote 1 clip, 5 transitions to" in res.stdout
+    single = read_single(ds)
+    assert [c.take for c in single.clips] == ["good"] and [s["take"] for s in single.attrs["sources"]] == ["good"]
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(ds), "--interaction", str(duo), "--json"])
+    assert res.exit_code == 2
+    (error,) = json.loads(res.stdout)["errors"]
+    assert error["take"] == "upper" and "no markers on the right and left legs" in error["error"]
+
+
 @pytest.mark.shared
 def test_an_upper_body_capture_is_refused_by_the_command(shared_data: Path, tmp_path: Path) -> None:
     """The 23-marker C3D carries Plug-in Gait's upper body only: retarget says so in one line

@@ -477,7 +477,10 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
     foot_penetration_mm}], "takes": [...], "sources": [...], "settings": {...}}``.
     ``progress(done, total, label)`` is called before each take (label: the take) and after each
     take's clips (done counts actor clips). Takes with more than two actors go to the single set.
-    Raises :class:`RetargetError` when neither a single clip nor a pair comes out.
+    A take that cannot be fitted is skipped, as ingest skips a bad file: its error goes to
+    ``report["errors"]`` (``[{take, error}]``) and the other takes go on (``sources`` lists only
+    the takes retargeted). Raises :class:`RetargetError` when no take fails and still neither a
+    single clip nor a pair comes out, or when a take does not have the actors ``agents`` names.
     """
     from maaip.data.datasets import MotionClip
     from maaip.data.takes import read_takes
@@ -487,21 +490,23 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
     single: list[MotionClip] = []
     pairs: list[tuple[MotionClip, MotionClip]] = []
     report: dict[str, Any] = {"clips": [], "takes": [], "settings": settings.to_dict(),
-                              "sources": [{"take": t.name, "files": t.sources, "sha256": t.sha256} for t in takes]}
+                              "sources": [{"take": t.name, "files": t.sources, "sha256": t.sha256} for t in takes],
+                              "errors": []}
     total = sum(len(a.clips) for t in takes for a in t.actors.values())
     done = 0
     for take in takes:
         if progress is not None:
             progress(done, total, take.name)
-        if not take.actors:
-            raise RetargetError(f"{takes_path}: take {take.name!r} has no actor")
         if agents is not None and len(take.actors) == 2 and set(agents) != set(take.actors):
             raise RetargetError(f"{takes_path}: take {take.name!r} has actors {', '.join(take.actors)}, "
                                 f"not {', '.join(agents)} (--agents)")
         try:
+            if not take.actors:
+                raise RetargetError(f"take {take.name!r} has no actor")
             result = retarget_take(take, settings)
         except RetargetError as exc:
-            raise RetargetError(f"{takes_path}: {exc}") from None
+            report["errors"].append({"take": take.name, "error": f"{takes_path}: {exc}"})
+            continue
         clips: dict[str, list[MotionClip]] = {}
         for actor, fits in result.actors.items():
             clips[actor] = []
@@ -530,7 +535,9 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
         else:
             for actor_clips in clips.values():
                 single.extend(actor_clips)
-    if not single and not pairs:
+    failed = {e["take"] for e in report["errors"]}
+    report["sources"] = [src for src in report["sources"] if src["take"] not in failed]
+    if not single and not pairs and not report["errors"]:
         # Writing two empty datasets would only fail later, in train, far from the cause.
         why = ("no take has a clip of two or more frames (ingest's 'removed' column says why)" if not report["clips"]
                else "the two-actor takes' clips do not pair up and --also-single is off")
