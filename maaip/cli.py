@@ -301,7 +301,7 @@ def train(
     interaction_0: Annotated[Optional[str], typer.Option("--interaction-0", help="Interaction dataset of fighter 0.")] = None,
     interaction_1: Annotated[Optional[str], typer.Option("--interaction-1", help="Interaction dataset of fighter 1.")] = None,
     config: Annotated[Optional[str], typer.Option(help="TOML file overriding the preset.")] = None,
-    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    preset: Annotated[Optional[str], typer.Option(help="cpu (the default) or paper.")] = None,
     control: Annotated[Optional[str], typer.Option(help="none, damage-min, damage-max or heading.")] = None,
     out: Annotated[Optional[str], typer.Option(help="Run folder (default runs/DATE-TIME).")] = None,
     resume: Annotated[Optional[str], typer.Option(help="Run folder to continue from its last checkpoint.")] = None,
@@ -326,7 +326,8 @@ def train(
     if not summary.is_main:
         return
     state = "interrupted, checkpoint saved" if summary.interrupted else "done"
-    console.print(f"{summary.run_dir}: {summary.iterations} iterations ({state})", highlight=False, soft_wrap=True)
+    console.print(f"{summary.run_dir}: {counted(summary.iterations, 'iteration')} ({state})", highlight=False,
+                  soft_wrap=True)
 
 
 @app.command()

@@ -89,8 +89,16 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     # --resume continues the same run folder from its datasets and config, up to the new total.
     again = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), "--out", str(run_dir)])
     assert again.exit_code == 2 and "already holds a run" in again.output
+    # a flag that would change the resumed run's settings is refused, not silently ignored
+    changed = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "4", "--control",
+                                       "damage-min", "--preset", "paper"])
+    assert changed.exit_code == 2, changed.output
+    assert (f"--preset, --control with --resume {run_dir}: a resumed run keeps the settings in its config.toml"
+            in " ".join(changed.stderr.split()))
+    assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2]
     resumed = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "4"])
     assert resumed.exit_code == 0, resumed.output
+    assert "4 iterations (done)" in resumed.output
     assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2, 3]
     assert load_policy(run_dir).iteration == 4
 

@@ -27,7 +27,7 @@ class TrainOptions:
     interaction_0: str | None = None
     interaction_1: str | None = None
     config: str | None = None
-    preset: str = "cpu"
+    preset: str | None = None  # None: the cpu preset
     control: str | None = None
     out: str | None = None
     resume: str | None = None
@@ -40,7 +40,7 @@ class TrainOptions:
 
 
 def resolve_config(opts: TrainOptions) -> TrainConfig:
-    config = preset(opts.preset)
+    config = preset(opts.preset or "cpu")
     if opts.config:
         config = load_toml(opts.config, base=config)
     run, reward, disc = config.run, config.reward, config.disc
@@ -77,6 +77,14 @@ def interaction_paths(opts: TrainOptions) -> list[str]:
 def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = None) -> Trainer:
     if opts.resume:
         run_dir = Path(opts.resume)
+        # A resumed run keeps its config.toml: a flag that would change it is refused, not ignored.
+        fixed = {"--config": opts.config, "--preset": opts.preset, "--control": opts.control, "--out": opts.out,
+                 "--seed": opts.seed, "--disc-loss": opts.disc_loss, "--envs": opts.envs, "--bf16": opts.bf16}
+        given = [flag for flag, value in fixed.items() if value is not None]
+        if given:
+            raise TrainError(f"{', '.join(given)} with --resume {run_dir}: a resumed run keeps the settings in its "
+                             "config.toml (only --iterations, --device and the dataset paths may change); "
+                             "start a new run with --out for other settings")
         config, state = resolve_resume(run_dir)
         run = config.run
         if opts.iterations is not None:
