@@ -61,6 +61,8 @@ def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
         (["render", str(datasets["ds"]), "--clip", "nope", "-o", str(tmp_path / "a.mp4")], "no clip named 'nope' (clips: solo/0, solo/1)"),
         (["render", str(datasets["ds"]), "--clip", "7", "-o", str(tmp_path / "a.mp4")], "clip index 7 is out of range"),
         (["render", str(tmp_path / "none.h5"), "-o", str(tmp_path / "a.mp4")], "no such file"),
+        (["render", str(tmp_path), "--clip", "spar/clip000", "-o", str(tmp_path / "a.mp4")],
+         "a run folder has no clips (--clip picks one of a ds.h5 or duo.h5)"),  # it was ignored
         (["render", str(datasets["duo"]), "--frames", "0", "-o", str(tmp_path / "a.mp4")],
          "--frames must be at least 1, got 0"),  # it used to render one frame anyway
         (["render", str(datasets["duo"]), "--fps", "0", "-o", str(tmp_path / "a.mp4")], "--fps must be positive"),

@@ -398,6 +398,9 @@ def render_source(
     if fps is not None and not fps > 0:
         raise RenderError(f"--fps must be positive, got {fps:g}")
     if source.is_dir():
+        if clip is not None:
+            raise RenderError(f"{source}: a run folder has no clips (--clip picks one of a ds.h5 or duo.h5); "
+                              "leave --clip out to render a bout of its policy")
         return _render_run(source, output, fps=fps, width=width, height=height, max_frames=max_frames,
                            shadows=shadows)
     motion = select_motion(source, clip)
