@@ -182,6 +182,10 @@ def ingest(
             for actor in summary.unmapped:
                 say("note", f"{summary.name} ({summary.source}): the labels of {actor} match no marker set, so "
                             "retarget cannot place them: ingest with --markerset FILE.toml")
+        joint_takes = [t.name for t in result.takes if t.format == "bvh"]
+        if markerset is not None and joint_takes and len(joint_takes) == len(result.takes):
+            say("note", f"--markerset {markerset} was not used: BVH takes hold joints, not markers "
+                        "(retarget maps them through a joint map)")
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
     if result.errors:

@@ -211,3 +211,13 @@ def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
         assert result.exit_code == 2, result.output
         assert f"{output}: is also an input of this command; nothing written" in " ".join(result.stderr.split())
     assert capture.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["spar.c3d"]
+
+
+@pytest.mark.shared
+def test_a_markerset_given_for_bvh_only_is_named_as_unused(shared_data: Path, tmp_path: Path) -> None:
+    bvh = shared_data / "bvh" / "cmu_18_01.bvh"
+    result = runner.invoke(app, ["ingest", str(bvh), "-o", str(tmp_path / "t.h5"), "--markerset", "plug_in_gait"])
+    assert result.exit_code == 0, result.output
+    assert "note: --markerset plug_in_gait was not used: BVH takes hold joints" in " ".join(result.stderr.split())
+    plain = runner.invoke(app, ["ingest", str(bvh), "-o", str(tmp_path / "t2.h5")])
+    assert plain.exit_code == 0 and "--markerset" not in plain.stderr
