@@ -433,7 +433,8 @@ def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path
          f"{in_the_way}: cannot write: it is a file, not a folder"),
         (["export", run, "-o", str(folder)], f"{folder}: cannot write: it is a folder, not a file"),
         (["train", "--single", str(runs["ds"]), "--interaction", str(runs["duo"]), "--iterations", "1",
-          "--out", str(in_the_way / "run")], f"{in_the_way / 'run'}: cannot write: {in_the_way} is a file, not a folder"),
+          "--out", str(in_the_way / "run")],
+         f"{in_the_way / 'run'}: cannot write: {in_the_way} is a file, not a folder"),
     ]
     for args, message in cases:
         result = runner.invoke(app, args)
