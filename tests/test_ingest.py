@@ -211,6 +211,10 @@ def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
         assert result.exit_code == 2, result.output
         assert f"{output}: is also an input of this command; nothing written" in " ".join(result.stderr.split())
     assert capture.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["spar.c3d"]
+    named_like_a_capture = runner.invoke(app, ["ingest", str(capture), "-o", str(tmp_path / "takes.c3d")])
+    assert named_like_a_capture.exit_code == 2
+    assert "takes.c3d: the takes file is HDF5; name it .h5, not .c3d" in " ".join(named_like_a_capture.stderr.split())
+    assert not (tmp_path / "takes.c3d").exists()
 
 
 @pytest.mark.shared

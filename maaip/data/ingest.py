@@ -258,6 +258,8 @@ def ingest(
         raise IngestError(f"{', '.join(str(p) for p in paths)}: no capture file ({', '.join(CAPTURE_EXTENSIONS)}) "
                           "in it; nothing written")
     require_distinct([output], [f for spec in specs for f in spec.files], IngestError)
+    if Path(output).suffix.lower() in CAPTURE_EXTENSIONS:  # the next ingest of its folder would trip on it
+        raise IngestError(f"{output}: the takes file is HDF5; name it .h5, not {Path(output).suffix}")
     takes: list[Take] = []
     summaries: list[TakeSummary] = []
     errors: list[dict[str, str]] = []
