@@ -182,8 +182,7 @@ def ingest(
             for actor in summary.unmapped:
                 say("note", f"{summary.name} ({summary.source}): the labels of {actor} match no marker set, so "
                             "retarget cannot place them: ingest with --markerset FILE.toml")
-        joint_takes = [t.name for t in result.takes if t.format == "bvh"]
-        if markerset is not None and joint_takes and len(joint_takes) == len(result.takes):
+        if markerset is not None and result.takes and all(t.format == "bvh" for t in result.takes):
             say("note", f"--markerset {markerset} was not used: BVH takes hold joints, not markers "
                         "(retarget maps them through a joint map)")
         if result.output is not None:

@@ -269,11 +269,11 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
         raise ReportError(f"on_fall (--on-fall: what a fall does to an episode) must be one of "
                           f"{', '.join(ON_FALL)}, got {on_fall!r}")
     _check_starts(starts, separation)  # before any run is loaded
-    seen: dict[Path, str | Path] = {}
-    for run in runs:  # twice would be a row and a comparison with itself, at twice the time
-        if Path(run).resolve() in seen:
-            raise ReportError(f"{run}: given twice (as {seen[Path(run).resolve()]} too); give each run once")
-        seen[Path(run).resolve()] = run
+    first_of: dict[Path, int] = {}
+    for k, run in enumerate(runs):  # twice would be a row and a comparison with itself, at twice the time
+        first = first_of.setdefault(Path(run).resolve(), k)
+        if first != k:
+            raise ReportError(f"{run}: given twice (as {runs[first]} too); give each run once")
     results = []
     for run in runs:
         policy = _load(run)

@@ -39,10 +39,9 @@ def save_checkpoint(run_dir: Path | str, state: dict[str, Any], iteration: int, 
     Beyond the newest ``keep`` snapshots (0: all), only those of iterations that are multiples
     of ``keep_every`` (0: none) are kept.
     """
-    from maaip.data.takes import atomic_path, make_folder
+    from maaip.data.takes import atomic_path
 
-    folder = checkpoint_dir(run_dir)
-    make_folder(folder)
+    folder = checkpoint_dir(run_dir)  # atomic_path makes it
     last = folder / LAST
     with atomic_path(last) as tmp:
         torch.save(state, tmp)
@@ -88,10 +87,9 @@ def rank_state_path(run_dir: Path | str, rank: int) -> Path:
 
 def write_rank_state(run_dir: Path | str, rank: int, iteration: int, state: dict[str, Any]) -> None:
     """Atomically write rank ``rank``'s own state at ``iteration``."""
-    from maaip.data.takes import atomic_path, make_folder
+    from maaip.data.takes import atomic_path
 
     path = rank_state_path(run_dir, rank)
-    make_folder(path.parent)
     with atomic_path(path) as tmp:
         torch.save({"format": "maaip-rank-state", "rank": rank, "iteration": iteration, **state}, tmp)
 

@@ -33,7 +33,7 @@ import torch
 
 from maaip.data.fk import DTYPE
 from maaip.data.actors import GENERIC
-from maaip.data.markersets import BUILTIN_NAMES, load_markerset, split_label
+from maaip.data.markersets import BUILTIN_NAMES, MarkerSet, load_markerset, split_label
 from maaip.data.retarget import calibrate
 from maaip.data.retarget.bvh_map import (
     ORIENT_LEVER,
@@ -97,6 +97,7 @@ class ActorTargets:
     weight: np.ndarray
     orient: np.ndarray  # (M,) bool: joint orientation is a target too (joints only)
     source: str  # marker set or joint map name
+    markerset: MarkerSet | None = None  # marker takes: the set, which names the markers a body could have
 
 
 @dataclass
@@ -148,7 +149,7 @@ def actor_targets(take: Take, actor_name: str, actor: ActorTake, settings: Retar
         n = len(cols)
         return ActorTargets(actor_name, "markers", names, np.array(cols, dtype=int), np.array(body, dtype=int),
                             np.array(local, dtype=float).reshape(-1, 3), np.ones(n), np.zeros(n, dtype=bool),
-                            mset.name)
+                            mset.name, mset)
     if take.kind == "joints":
         jmap = load_joint_map(settings.joint_map) if settings.joint_map else detect_joint_map(actor.labels)
         hits = match_joints(actor.labels, jmap)
@@ -167,12 +168,12 @@ LEGS = {side: tuple(BODY_NAMES.index(f"{side}_{part}") for part in ("thigh", "sh
         for side in ("right", "left")}
 
 
-def check_coverage(at: ActorTargets, where: str, markerset: str | None = None) -> None:
+def check_coverage(at: ActorTargets, where: str) -> None:
     """Refuse targets the fit cannot place: the root needs three points rigid with the pelvis
     (a Kabsch fit), and each leg at least one target (an upper-body capture would leave the
-    fighter's legs limp). ``markerset`` (marker takes) names what is missing in the error."""
+    fighter's legs limp). A marker take's error names the set's markers that are missing."""
     what = "markers" if at.kind == "markers" else "joints"
-    mset = load_markerset(markerset) if at.kind == "markers" and markerset else None
+    mset = at.markerset
 
     def absent(bodies: tuple[int, ...]) -> str:
         if mset is None:
@@ -380,7 +381,7 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
         if len(at.columns) < 3:
             raise RetargetError(f"take {take.name!r}, actor {name!r}: only {len(at.columns)} labels map to "
                                 f"the humanoid ({at.source})")
-        check_coverage(at, f"take {take.name!r}, actor {name!r}", take.actors[name].markerset or take.markerset)
+        check_coverage(at, f"take {take.name!r}, actor {name!r}")
     positions = {name: _positions(take.actors[name], at) for name, at in prepared.items()}
     scales = {}
     for name, at in prepared.items():
