@@ -206,6 +206,30 @@ def test_nan_in_one_scene_resets_only_that_scene():
     assert env.blowups == 1 and reference.blowups == 0
 
 
+def test_blowups_leave_no_mujoco_log_in_the_working_folder(tmp_path, monkeypatch, capfd, caplog) -> None:
+    # Left alone MuJoCo appends each warning to ./MUJOCO_LOG.TXT and prints it to stdout.
+    monkeypatch.chdir(tmp_path)
+    env = FightEnv(4, seed=2, n_threads=2, config=EnvConfig(random_start=False))
+    env.step(np.zeros((4, 2, 28)))
+    env._qpos[::2, 10] = np.nan
+    with caplog.at_level("DEBUG", logger="maaip.sim.mujoco"):
+        result = env.step(np.zeros((4, 2, 28)))
+    assert result.blowup.tolist() == [True, False, True, False]
+    assert list(tmp_path.iterdir()) == []
+    assert "unstable" not in capfd.readouterr().out
+    assert sum("unstable" in r.getMessage() and r.levelname == "DEBUG" for r in caplog.records) == 2
+
+
+def test_other_mujoco_warnings_are_logged_once_each(caplog) -> None:
+    from maaip.sim.mujoco_messages import log_mujoco_warning
+
+    with caplog.at_level("WARNING", logger="maaip.sim.mujoco"):
+        for time in ("0.1000", "0.2000"):
+            log_mujoco_warning(f"Pre-allocated constraint buffer is full. Time = {time}.")
+    assert [r.getMessage() for r in caplog.records] == [
+        "MuJoCo: Pre-allocated constraint buffer is full. Time = 0.1000."]
+
+
 def test_same_seed_same_trajectories_at_any_thread_count():
     def run(seed: int, threads: int) -> np.ndarray:
         env = FightEnv(4, seed=seed, n_threads=threads)
