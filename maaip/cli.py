@@ -131,7 +131,7 @@ def ingest(
     paths: Annotated[list[str], typer.Argument(help="Capture files or folders (.c3d, .tsv, .bvh; captures.toml).")],
     output: Annotated[str, typer.Option("-o", "--output", help="takes.h5 to write.")] = "takes.h5",
     markerset: Annotated[Optional[str], typer.Option(help="Marker set name or TOML file (default: detect).")] = None,
-    rate: Annotated[float, typer.Option(help="Output rate (Hz).")] = 30.0,
+    rate: Annotated[float, typer.Option(help="Output rate (Hz); train needs the policy's 30 Hz.")] = 30.0,
     max_gap_ms: Annotated[float, typer.Option(help="Longest gap filled (ms); longer gaps split clips.")] = 50.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
@@ -182,6 +182,14 @@ def ingest(
             for actor in summary.unmapped:
                 say("note", f"{summary.name} ({summary.source}): the labels of {actor} match no marker set, so "
                             "retarget cannot place them: ingest with --markerset FILE.toml")
+            if summary.rate_in < summary.rate_out:
+                say("note", f"{summary.name} ({summary.source}) was captured at {summary.rate_in:g} Hz, below "
+                            f"{summary.rate_out:g} Hz: its clips are interpolated up (no motion detail added)")
+        from maaip.sim.scene import POLICY_HZ
+
+        if rate != POLICY_HZ and result.takes:
+            say("note", f"clips at {rate:g} Hz: maaip train and report imitation need {POLICY_HZ} Hz ones (the "
+                        "fighters' policy rate); render and export-bvh take any rate")
         if markerset is not None and result.takes and all(t.format == "bvh" for t in result.takes):
             say("note", f"--markerset {markerset} was not used: BVH takes hold joints, not markers "
                         "(retarget maps them through a joint map)")

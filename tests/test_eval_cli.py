@@ -118,6 +118,28 @@ def test_report_curves_and_imitation(datasets, tmp_path) -> None:
     assert result.exit_code == 2 and "expected the single one" in result.stderr
 
 
+def test_datasets_at_another_rate_than_the_policy_are_refused_for_imitation(datasets, tmp_path) -> None:
+    # `ingest --rate 60` makes 60 Hz clips: their transitions span half a policy step.
+    qpos0 = build_scene().default_qpos()[build_scene().qpos_index]
+    pair = tuple(MotionClip(name=f"spar/clip000/{'AB'[f]}", take="spar", actor="AB"[f], rate=60.0,
+                            qpos=_motion(12, f, qpos0[f])) for f in (0, 1))
+    write_single(tmp_path / "ds60.h5", build_single(list(pair)))
+    write_interaction(tmp_path / "duo60.h5", build_interaction([pair]))
+    expected = "its clips are at 60 Hz, but the fighters act at 30 Hz"
+    result = runner.invoke(app, ["train", "--single", str(tmp_path / "ds60.h5"), "--interaction",
+                                 str(datasets["duo"]), "--preset", "cpu", "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2 and f"ds60.h5: {expected}" in result.stderr, result.output
+    assert not (tmp_path / "run").exists()
+    (tmp_path / "empty_run").mkdir()
+    result = runner.invoke(app, ["report", "imitation", str(tmp_path / "empty_run"), "--single", str(datasets["ds"]),
+                                 "--interaction", str(tmp_path / "duo60.h5")])
+    assert result.exit_code == 2 and f"duo60.h5: {expected}" in result.stderr, result.output
+    # Rendering and BVH export take any rate.
+    result = runner.invoke(app, ["export-bvh", str(tmp_path / "duo60.h5"), "--clip", "spar/clip000/A",
+                                 "-o", str(tmp_path / "a.bvh")])
+    assert result.exit_code == 0, result.output
+
+
 def test_a_dataset_given_where_a_run_goes_is_named(datasets, tmp_path) -> None:
     for args in (["export", str(datasets["ds"]), "-o", str(tmp_path / "f.onnx")],
                  ["train", "--resume", str(datasets["duo"])]):

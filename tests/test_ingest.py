@@ -63,8 +63,21 @@ def test_table_output_and_options(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert "spar" in result.stdout and "wrote 1 take to" in result.stdout
     assert read_takes(out)[0].rate_out == 25.0
+    assert "note: clips at 25 Hz: maaip train and report imitation need 30 Hz ones" in " ".join(result.stderr.split())
     bad = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "x.h5"), "--markerset", "nope"])
     assert bad.exit_code == 2 and "nope" in bad.stderr and not (tmp_path / "x.h5").exists()
+
+
+def test_a_capture_slower_than_the_output_rate_is_named_as_interpolated(tmp_path: Path) -> None:
+    capture, _ = fighters(seconds=4.0)
+    write_c3d(tmp_path / "slow.c3d", capture.positions[::10], capture.labels, 20.0)
+    result = runner.invoke(app, ["ingest", str(tmp_path / "slow.c3d"), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    stderr = " ".join(result.stderr.split())
+    assert "was captured at 20 Hz, below 30 Hz: its clips are interpolated up" in stderr
+    assert "maaip train" not in stderr  # 30 Hz out: nothing to say about the rate for training
+    fast = runner.invoke(app, ["ingest", str(tmp_path / "slow.c3d"), "-o", str(tmp_path / "t2.h5"), "--rate", "20"])
+    assert fast.exit_code == 0 and "interpolated" not in fast.stderr
 
 
 def test_unreadable_file_is_skipped_and_exit_2_after_writing_the_others(tmp_path: Path) -> None:

@@ -35,6 +35,7 @@ from maaip.errors import MaaipError, require_file
 from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
 from maaip.sim.kinematics import body_states_from_motion, motion_qvel
 from maaip.sim.observations import FULL_SIZE, FULL_SPEC, SELF_SIZE, BodyStates, observe, observe_self
+from maaip.sim.scene import POLICY_HZ
 
 SCHEMA_SINGLE = "maaip.single"
 SCHEMA_INTERACTION = "maaip.interaction"
@@ -43,7 +44,7 @@ _BODY_FIELDS = ("pos", "quat", "linvel", "angvel")
 
 __all__ = [
     "DatasetError", "MotionClip", "SingleDataset", "InteractionDataset", "build_single", "build_interaction",
-    "write_single", "write_interaction", "read_single", "read_interaction", "motion_qvel",
+    "write_single", "write_interaction", "read_single", "read_interaction", "motion_qvel", "require_policy_rate",
 ]
 
 
@@ -161,6 +162,20 @@ def build_interaction(pairs: list[tuple[MotionClip, MotionClip]], attrs: dict[st
         qvel=np.concatenate(qvel) if qvel else np.zeros((0, 2, QVEL_SIZE)),
         attrs=_base_attrs(SCHEMA_INTERACTION, out_attrs),
     )
+
+
+def require_policy_rate(path: Path | str, clips: list[MotionClip], error: type[MaaipError] = DatasetError) -> None:
+    """Refuse a dataset for imitation unless its clips are at the fighters' policy rate.
+
+    A dataset transition spans one frame of its clip, a simulated one one policy step
+    (1 / ``POLICY_HZ`` s); at another rate the discriminators would tell the two apart by their
+    speed alone. Rendering and BVH export take any rate.
+    """
+    rates = sorted({clip.rate for clip in clips if abs(clip.rate - POLICY_HZ) > 1e-6 * POLICY_HZ})
+    if rates:
+        raise error(f"{path}: its clips are at {', '.join(f'{r:g}' for r in rates)} Hz, but the fighters act at "
+                    f"{POLICY_HZ} Hz (a transition is one policy step): ingest with --rate {POLICY_HZ} "
+                    "(the default) and retarget again")
 
 
 def _concat(parts: list[np.ndarray], width: int) -> np.ndarray:

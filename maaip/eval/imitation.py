@@ -603,8 +603,11 @@ def report_imitation_run(run: Path | str, single: Path | str, interaction: Path 
         if kind != expected:
             raise MaaipError(f"{path}: is an {kind} dataset, expected the {expected} one "
                              f"(--single ds.h5 --interaction duo.h5)")
-    from maaip.data.datasets import read_interaction, read_single
+    from maaip.data.datasets import read_interaction, read_single, require_policy_rate
     from maaip.eval.reports import rollout_run
 
+    single_ds, interaction_ds = read_single(single), read_interaction(interaction)
+    require_policy_rate(single, single_ds.clips)
+    require_policy_rate(interaction, [clip for pair in interaction_ds.pairs for clip in pair])
     record = rollout_run(run, n_envs=envs, steps=steps, seed=seed)
-    return imitation_report(record.imitation_rollout(), read_single(single), read_interaction(interaction))
+    return imitation_report(record.imitation_rollout(), single_ds, interaction_ds)

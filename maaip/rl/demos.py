@@ -70,7 +70,7 @@ def _check_hash(path: Path, attrs: dict, expected: str) -> None:
 
 def load_demonstrations(single_path: Path | str, interaction_paths: list[Path | str]) -> Demonstrations:
     """Read ds.h5 and one (shared) or two (per-fighter) interaction datasets."""
-    from maaip.data.datasets import read_interaction, read_single
+    from maaip.data.datasets import read_interaction, read_single, require_policy_rate
     from maaip.sim.observations import FULL_SPEC
 
     single_path = Path(single_path)
@@ -81,10 +81,12 @@ def load_demonstrations(single_path: Path | str, interaction_paths: list[Path | 
         require_file(p, DemonstrationError)
     single = read_single(single_path)
     _check_hash(single_path, single.attrs, FULL_SPEC.hash)
+    require_policy_rate(single_path, single.clips, DemonstrationError)
     inters = []
     for p in paths:
         ds = read_interaction(p)
         _check_hash(p, ds.attrs, FULL_SPEC.hash)
+        require_policy_rate(p, [clip for pair in ds.pairs for clip in pair], DemonstrationError)
         inters.append(ds)
     if len(inters) == 1:
         ds = inters[0]
