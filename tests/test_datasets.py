@@ -136,6 +136,7 @@ def test_inspect_describes_valid_files_and_rejects_tampered_ones(tmp_path, pair)
     summary = json.loads(result.stdout)
     assert summary["kind"] == "interaction" and summary["obs_spec_matches"] is True
     assert (summary["clips"], summary["frames"], summary["transitions"]) == (1, 80, 39)
+    assert summary["rate"] == [RATE]  # train needs the policy's 30 Hz: the user can check it here
     assert summary["fit_errors"]["marker_rmse_mm"] == {"mean": 3.0, "max": 3.0}
 
     with h5py.File(tmp_path / "duo.h5", "r+") as h5:

@@ -69,7 +69,8 @@ def inspect_file(path: Path | str) -> dict[str, Any]:
     return {
         "file": str(path), "kind": kind, "schema_version": datasets.SCHEMA_VERSION,
         "obs_spec_hash": ds.attrs["obs_spec_hash"], "obs_spec_matches": ds.attrs["obs_spec_hash"] == FULL_SPEC.hash,
-        "clips": n_clips, "frames": int(sum(c.n_frames for c in motion)),
+        "clips": n_clips, "rate": sorted({float(c.rate) for c in motion}),
+        "frames": int(sum(c.n_frames for c in motion)),
         "seconds": float(sum(c.n_frames / c.rate for c in motion)), "transitions": int(transitions),
         "fit_errors": _error_stats(motion), "maaip_version": ds.attrs.get("maaip_version"),
     }
