@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import stat
 import subprocess
 import sys
 
@@ -78,6 +79,9 @@ def test_png_frames_and_mp4_are_written_and_readable(tmp_path) -> None:
     names = sorted(p.name for p in folder.iterdir())
     assert names == ["frame_00000.png", "frame_00001.png", "frame_00002.png"]
     assert iio.imread(folder / names[0]).shape == (H, W, 3)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o777 & ~umask  # as mkdir makes it, not mkdtemp's 0700
     video = render_states(qpos, tmp_path / "bout.mp4", width=W, height=H)
     reader = imageio_ffmpeg.read_frames(str(video))
     meta = next(reader)

@@ -99,6 +99,15 @@ def make_folder(path: Path | str) -> Path:
     return path
 
 
+def give_default_mode(path: Path) -> None:
+    """Give a ``tempfile.mkstemp`` file or ``mkdtemp`` folder (private: 0600 / 0700) the mode a
+    plain ``open()`` or ``mkdir()`` would have, so what we rename into place is as shareable as
+    anything else the user writes."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~umask)
+
+
 @contextmanager
 def atomic_path(target: Path | str) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
@@ -115,10 +124,7 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
         raise cannot_write(target, exc) from None
     os.close(fd)
     tmp = Path(tmp_name)
-    # mkstemp makes the file private (0600); give it the mode a plain open() would have.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    give_default_mode(tmp)
     try:
         yield tmp
         try:

@@ -60,7 +60,7 @@ import mujoco  # noqa: E402  (after MUJOCO_GL is set)
 import numpy as np  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
 
-from maaip.data.takes import atomic_path, make_folder  # noqa: E402
+from maaip.data.takes import atomic_path, cannot_write, give_default_mode, make_folder  # noqa: E402
 from maaip.errors import MaaipError  # noqa: E402
 from maaip.sim.humanoid import QPOS_SIZE  # noqa: E402
 from maaip.sim.scene import POLICY_HZ, Scene, build_scene  # noqa: E402
@@ -309,7 +309,11 @@ def _write_png_dir(frames: Iterable[np.ndarray], output: Path) -> None:
     if output.exists() and not output.is_dir():
         raise RenderError(f"{output}: exists and is not a directory")
     make_folder(output.parent)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent))
+    except OSError as exc:  # e.g. a read-only folder: the user's path, not a bug
+        raise cannot_write(output, exc, folder=True) from None
+    give_default_mode(tmp)
     try:
         count = 0
         for k, frame in enumerate(frames):
