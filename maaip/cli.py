@@ -596,10 +596,10 @@ def export(
     from maaip.eval.onnx_export import export_onnx
 
     try:
-        path = export_onnx(run, output)
+        exported = export_onnx(run, output)
     except MaaipError as exc:
         fail(str(exc))
-    console.print(f"wrote {path}: inputs obs (N, 274), fighter (N,); output action (N, 28) radians", highlight=False)
+    console.print(f"wrote {exported.path}: {exported.signature()}", highlight=False, soft_wrap=True)
 
 
 def main() -> None:

@@ -348,6 +348,8 @@ def test_onnx_export_matches_torch(runs, tmp_path) -> None:
         path = tmp_path / f"{name}.onnx"
         result = runner.invoke(app, ["export", str(runs[name]), "-o", str(path)])
         assert result.exit_code == 0, result.output
+        inputs = "obs (N, 274), fighter (N,)" + (", heading (N, 2)" if name == "heading" else "")
+        assert f"inputs {inputs}; output action (N, 28) radians" in result.stdout
         rng = np.random.default_rng(1)
         obs = rng.normal(size=(7, 274)).astype(np.float32) * 3
         fighter = np.array([0, 1, 0, 1, 1, 0, 0], dtype=np.int64)

@@ -17,6 +17,7 @@ default needs onnxscript, which is not in our stack, and this graph is a plain M
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -46,23 +47,43 @@ class _ExportedPolicy(nn.Module):
         return self.policy.to_action(self.policy.mean(x, fighter))
 
 
-def export_onnx(run: Path | str, output: Path | str) -> Path:
-    """Write the run's policy to ``output`` (atomically) and return the path."""
+@dataclass(frozen=True)
+class OnnxExport:
+    """What :func:`export_onnx` wrote: the file and its graph's inputs, for the user's engine."""
+
+    path: Path
+    inputs: tuple[tuple[str, tuple[int, ...]], ...]  # (name, shape without the batch axis)
+    action_size: int
+
+    def signature(self) -> str:
+        """``inputs obs (N, 274), fighter (N,); output action (N, 28) radians``."""
+        def shape(dims: tuple[int, ...]) -> str:
+            return f"(N, {', '.join(map(str, dims))})" if dims else "(N,)"
+
+        inputs = ", ".join(f"{name} {shape(dims)}" for name, dims in self.inputs)
+        return f"inputs {inputs}; output action {shape((self.action_size,))} radians"
+
+
+def export_onnx(run: Path | str, output: Path | str) -> OnnxExport:
+    """Write the run's policy to ``output`` (atomically); say what the graph takes and gives."""
     trained = load_policy(run, device="cpu")
     model = _ExportedPolicy(trained).eval()
     n_obs = trained.normalizer.size
     args: tuple[torch.Tensor, ...] = (torch.zeros(2, n_obs), torch.tensor([0, 1]))
-    names = ["obs", "fighter"]
+    inputs: list[tuple[str, tuple[int, ...]]] = [("obs", (n_obs,)), ("fighter", ())]
     if trained.heading:
         args += (torch.zeros(2, 2),)
-        names.append("heading")
+        inputs.append(("heading", (2,)))
+    names = [name for name, _ in inputs]
     output = Path(output)
     with atomic_path(output) as tmp:
         torch.onnx.export(
             model, args, str(tmp), dynamo=False, opset_version=OPSET, input_names=names, output_names=["action"],
             dynamic_axes={name: {0: "batch"} for name in [*names, "action"]},
         )
-    return output
+    with torch.no_grad():
+        action_size = int(model(*args).shape[-1])
+    return OnnxExport(output, tuple(inputs), action_size)
 
 
 def torch_reference(run: Path | str, obs: np.ndarray, fighter: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
