@@ -51,3 +51,12 @@ def require_distinct(outputs: Sequence[Path | str], inputs: Sequence[Path | str]
         if key in written:
             raise error(f"{output}: is given for two outputs; nothing written (give each its own path)")
         written.add(key)
+
+
+def require_suffix(output: Path | str, suffix: str, written_as: str, error: type[MaaipError] = OutputError) -> Path:
+    """``output`` if it ends in ``suffix`` (any case); else ``error``. A writer that took any name
+    would put its format under another one's (``export RUN -o ds.h5`` replaced a dataset with ONNX)."""
+    output = Path(output)
+    if output.suffix.lower() != suffix:
+        raise error(f"{output}: {written_as}; name it *{suffix} (nothing written)")
+    return output

@@ -95,9 +95,14 @@ def test_export_bvh_of_either_fighter_recovers_its_joints(datasets, tmp_path) ->
     result = runner.invoke(app, ["export-bvh", str(datasets["root"] / "ds.h5"), "-o", str(tmp_path / "s.bvh")])
     assert result.exit_code == 0 and "solo/0" in result.stdout
     before = datasets["ds"].read_bytes()
-    result = runner.invoke(app, ["export-bvh", str(datasets["ds"]), "-o", str(datasets["ds"])])
-    assert result.exit_code == 2 and "ds.h5: is also an input of this command" in " ".join(result.stderr.split())
-    assert datasets["ds"].read_bytes() == before
+    # Any name used to be taken: `-o ds.h5` replaced a dataset (this one, or another) with BVH.
+    for source in ("ds", "duo"):
+        result = runner.invoke(app, ["export-bvh", str(datasets[source]), "-o", str(datasets["ds"])])
+        assert result.exit_code == 2
+        assert "ds.h5: the clip is exported as BVH; name it *.bvh" in " ".join(result.stderr.split())
+        assert datasets["ds"].read_bytes() == before
+    result = runner.invoke(app, ["export-bvh", str(datasets["duo"]), "-o", str(tmp_path / "UPPER.BVH")])
+    assert result.exit_code == 0, result.output
 
 
 def test_report_curves_and_imitation(datasets, tmp_path) -> None:
@@ -109,6 +114,8 @@ def test_report_curves_and_imitation(datasets, tmp_path) -> None:
     assert (tmp_path / "c.png").stat().st_size > 0 and "returns and rewards (1)" in result.stdout
     result = runner.invoke(app, ["report", "curves", str(run), "--columns", "kl", "-o", str(tmp_path / "d.png")])
     assert result.exit_code == 2 and "no column 'kl'" in result.stderr
+    result = runner.invoke(app, ["report", "curves", str(run), "-o", str(run / "metrics.csv")])
+    assert result.exit_code == 2 and "learning curves are drawn as PNG; name it *.png" in " ".join(result.stderr.split())
 
     result = runner.invoke(app, ["report", "imitation", str(run), "--single", str(datasets["ds"]),
                                  "--interaction", str(datasets["duo"])])

@@ -363,6 +363,16 @@ def test_onnx_export_matches_torch(runs, tmp_path) -> None:
         np.testing.assert_allclose(onnx_actions, torch_reference(runs[name], obs, fighter, heading), atol=1e-4)
 
 
+def test_export_refuses_a_name_that_is_not_onnx(runs) -> None:
+    # `-o` naming the run's own checkpoint (or a dataset) used to replace it with ONNX.
+    checkpoint = runs["none"] / "checkpoints" / "last.pt"
+    before = checkpoint.read_bytes()
+    result = runner.invoke(app, ["export", str(runs["none"]), "-o", str(checkpoint)])
+    assert result.exit_code == 2, result.output
+    assert "last.pt: the policy is exported as ONNX; name it *.onnx (nothing written)" in " ".join(result.stderr.split())
+    assert checkpoint.read_bytes() == before and "Traceback" not in result.output
+
+
 def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     frames = tmp_path / "frames"
     result = runner.invoke(app, ["render", str(runs["none"]), "-o", str(frames), "--frames", "3", "--width", "160",
@@ -424,7 +434,7 @@ def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path
     says which, exit 2, no traceback, and the file in the way is untouched."""
     in_the_way = tmp_path / "ds.h5"
     in_the_way.write_bytes(b"the user's data")
-    folder = tmp_path / "folder"
+    folder = tmp_path / "fighter.onnx"  # a folder under the name export writes
     folder.mkdir()
     run = str(runs["none"])
     cases = [

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from maaip.data.takes import atomic_path
-from maaip.errors import require_distinct
+from maaip.errors import require_suffix
 from maaip.sim.humanoid import BODY_NAMES, QPOS_SIZE, QVEL_SIZE, humanoid_model
 from maaip.sim.kinematics import body_states_from_motion
 
@@ -173,7 +173,7 @@ def export_bvh(dataset: Path | str, output: Path | str, clip: str | None = None,
     """Export one fighter of a ds.h5 clip / duo.h5 pair as BVH (``fighter``: 0 or 1, duo.h5 only)."""
     from maaip.eval.clips import fighter_of, select_motion
 
-    require_distinct([output], [dataset])
+    require_suffix(output, ".bvh", "the clip is exported as BVH")  # so never one of the .h5 inputs
     motion = select_motion(dataset, clip)
     f = fighter_of(motion, clip, fighter)
     write_bvh(output, motion.qpos[:, f], motion.rate)

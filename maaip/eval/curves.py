@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, require_suffix
 
 DEFAULT_GROUPS: tuple[tuple[str, str], ...] = (
     ("returns and rewards", r"return|reward"),
@@ -103,9 +103,7 @@ def plot_curves(run: Path | str, output: Path | str, columns: list[str] | None =
     groups = group_columns(names, columns)
     if not groups:
         raise CurvesError(f"{csv_path}: no column matches the default groups; pass --columns a,b,c")
-    output = Path(output)
-    if output.suffix.lower() != ".png":
-        raise CurvesError(f"{output}: learning curves are written as a .png file")
+    output = require_suffix(output, ".png", "learning curves are drawn as PNG", CurvesError)
 
     import matplotlib
 

@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from maaip.data.takes import atomic_path
+from maaip.errors import require_suffix
 from maaip.rl.inference import TrainedPolicy, load_policy
 
 OPSET = 17
@@ -66,6 +67,7 @@ class OnnxExport:
 
 def export_onnx(run: Path | str, output: Path | str) -> OnnxExport:
     """Write the run's policy to ``output`` (atomically); say what the graph takes and gives."""
+    output = require_suffix(output, ".onnx", "the policy is exported as ONNX")
     trained = load_policy(run, device="cpu")
     model = _ExportedPolicy(trained).eval()
     n_obs = trained.normalizer.size
@@ -75,7 +77,6 @@ def export_onnx(run: Path | str, output: Path | str) -> OnnxExport:
         args += (torch.zeros(2, 2),)
         inputs.append(("heading", (2,)))
     names = [name for name, _ in inputs]
-    output = Path(output)
     with atomic_path(output) as tmp:
         torch.onnx.export(
             model, args, str(tmp), dynamo=False, opset_version=OPSET, input_names=names, output_names=["action"],
