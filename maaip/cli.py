@@ -360,7 +360,7 @@ def render(
                                 shadows=shadows)
     except MaaipError as exc:
         fail(str(exc))
-    console.print(f"wrote {summary.output}: {summary.label}, {summary.frames} frames at {summary.fps:g} fps, "
+    console.print(f"wrote {summary.output}: {summary.label}, {counted(summary.frames, 'frame')} at {summary.fps:g} fps, "
                   f"{counted(summary.fighters, 'fighter')}", highlight=False)
 
 
@@ -378,7 +378,7 @@ def export_bvh(
         summary = run_export(dataset, output, clip=clip, fighter=fighter)
     except MaaipError as exc:
         fail(str(exc))
-    console.print(f"wrote {summary.output}: {summary.clip} (fighter {summary.fighter}), {summary.frames} frames "
+    console.print(f"wrote {summary.output}: {summary.clip} (fighter {summary.fighter}), {counted(summary.frames, 'frame')} "
                   f"at {summary.rate:g} Hz", highlight=False)
 
 

@@ -55,6 +55,25 @@ def test_render_a_pair_and_a_single_clip(datasets, tmp_path) -> None:
     assert (tmp_path / "solo.mp4").stat().st_size > 0
 
 
+def test_png_frames_replace_an_earlier_render_but_never_a_folder_of_the_users(datasets, tmp_path) -> None:
+    frames = tmp_path / "frames"
+    args = ["render", str(datasets["duo"]), "--width", "64", "--height", "48", "-o", str(frames)]
+    assert runner.invoke(app, [*args, "--frames", "3"]).exit_code == 0
+    result = runner.invoke(app, [*args, "--frames", "1"])  # an earlier render is replaced whole
+    assert result.exit_code == 0 and "1 frame at 30 fps" in result.stdout, result.output
+    assert sorted(p.name for p in frames.iterdir()) == ["frame_00000.png"]
+    # `-o` naming a folder of the user's (a run, the captures) used to delete what it held.
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "metrics.csv").write_text("iteration\n0\n")
+    result = runner.invoke(app, ["render", str(datasets["duo"]), "--width", "64", "--height", "48", "-o", str(run)])
+    assert result.exit_code == 2, result.output
+    assert (f"{run}: is a folder that holds other files than rendered frames (checkpoints …); nothing written"
+            in " ".join(result.stderr.split()))
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "metrics.csv"]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary folder left
+
+
 def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
     cases = [
         (["render", str(tmp_path), "-o", str(tmp_path / "a.mp4")], "checkpoints/last.pt: no checkpoint found"),

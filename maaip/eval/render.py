@@ -24,13 +24,15 @@ Shadows are off by default: with software OpenGL (Mesa llvmpipe) a frame renders
 times faster without them (640 x 480 on this 2-core machine: ~40 ms vs ~110 ms per frame).
 
 Output: ``*.mp4`` (H.264 via imageio-ffmpeg) or, for a path without suffix, a directory of
-``frame_00000.png`` …; both appear atomically (temporary file or folder, then rename).
+``frame_00000.png`` …; both appear atomically (temporary file or folder, then rename). A folder
+that is there already is replaced only if it holds nothing but such frames.
 """
 
 from __future__ import annotations
 
 import ctypes.util
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -67,6 +69,7 @@ from maaip.sim.scene import POLICY_HZ, Scene, build_scene  # noqa: E402
 
 FLASH_RGBA = np.array([1.0, 0.12, 0.1, 1.0])
 VIDEO_SUFFIXES = (".mp4",)
+_FRAME_FILE = re.compile(r"frame_\d{5}\.png")  # the names _write_png_dir gives
 _LOOK_HEIGHT = 0.9
 _MARGIN = 0.7
 _HALF_HEIGHT = 1.1
@@ -303,11 +306,23 @@ def _write_mp4(frames: Iterable[np.ndarray], output: Path, fps: float) -> None:
             raise RenderError(f"{output}: no frames to write")
 
 
+def _refuse_replacing_other_files(output: Path) -> None:
+    """A PNG folder replaces one that holds only frames (an earlier render); any other folder is
+    the user's (``-o runs/demo``), and replacing it would delete what it holds."""
+    if not output.is_dir():
+        return
+    others = sorted(p.name for p in output.iterdir() if not (p.is_file() and _FRAME_FILE.fullmatch(p.name)))
+    if others:
+        raise RenderError(f"{output}: is a folder that holds other files than rendered frames ({others[0]}"
+                          f"{' …' if len(others) > 1 else ''}); nothing written (give a new or empty folder)")
+
+
 def _write_png_dir(frames: Iterable[np.ndarray], output: Path) -> None:
     import imageio.v3 as iio
 
     if output.exists() and not output.is_dir():
         raise RenderError(f"{output}: exists and is not a directory")
+    _refuse_replacing_other_files(output)
     make_folder(output.parent)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent))
@@ -359,6 +374,8 @@ def _check_output(output: Path | str) -> None:
     suffix = Path(output).suffix.lower()
     if suffix not in VIDEO_SUFFIXES and suffix != "":
         raise RenderError(f"{output}: unsupported output; use a .mp4 file or a directory (no suffix) for PNG frames")
+    if suffix == "":
+        _refuse_replacing_other_files(Path(output))
 
 
 @dataclass(frozen=True)
