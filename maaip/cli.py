@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from maaip.errors import MaaipError, require_distinct
+from maaip.errors import MaaipError
 
 app = typer.Typer(
     help="Motion capture of fighters -> clean datasets -> two physics-based fighters (MAAIP).",
@@ -213,7 +213,8 @@ def retarget(
     """Fit the simulation humanoid to every actor of every take; write the HDF5 training datasets."""
     from rich.progress import Progress
 
-    from maaip.data.datasets import build_interaction, build_single, write_interaction, write_single
+    from maaip.data.datasets import (build_interaction, build_single, check_dataset_outputs, write_interaction,
+                                     write_single)
     from maaip.data.retarget import retarget_takes
 
     pair = None
@@ -223,7 +224,7 @@ def retarget(
             fail(f"--agents {agents!r}: give two different actor names, e.g. A,B")
         pair = (names[0], names[1])
     try:
-        require_distinct([single, interaction], [takes])  # before minutes of fitting
+        check_dataset_outputs(single, interaction, takes)
         with Progress(console=err_console, transient=True, disable=as_json) as progress:
             task = progress.add_task("retarget", total=None)
 

@@ -53,10 +53,13 @@ def require_distinct(outputs: Sequence[Path | str], inputs: Sequence[Path | str]
         written.add(key)
 
 
-def require_suffix(output: Path | str, suffix: str, written_as: str, error: type[MaaipError] = OutputError) -> Path:
-    """``output`` if it ends in ``suffix`` (any case); else ``error``. A writer that took any name
-    would put its format under another one's (``export RUN -o ds.h5`` replaced a dataset with ONNX)."""
+def require_suffix(output: Path | str, suffixes: str | tuple[str, ...], written_as: str,
+                   error: type[MaaipError] = OutputError) -> Path:
+    """``output`` if it ends in one of ``suffixes`` (any case); else ``error``. A writer that took
+    any name would put its format under another one's (``export RUN -o ds.h5`` replaced a dataset
+    with ONNX, ``ingest -o RUN/checkpoints/last.pt`` a checkpoint with takes)."""
     output = Path(output)
-    if output.suffix.lower() != suffix:
-        raise error(f"{output}: {written_as}; name it *{suffix} (nothing written)")
+    suffixes = (suffixes,) if isinstance(suffixes, str) else suffixes
+    if output.suffix.lower() not in suffixes:
+        raise error(f"{output}: {written_as}; name it *{suffixes[0]} (nothing written)")
     return output

@@ -208,10 +208,10 @@ def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:
 
 def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:
     _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
-    (tmp_path / "out").mkdir()
-    result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(tmp_path / "out")])
+    (tmp_path / "out.h5").mkdir()  # a folder where the takes file goes
+    result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(tmp_path / "out.h5")])
     assert result.exit_code == 2 and "cannot write" in result.stderr and "Traceback" not in result.stderr
-    assert list((tmp_path / "out").iterdir()) == []
+    assert list((tmp_path / "out.h5").iterdir()) == []
 
 
 def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
@@ -226,8 +226,16 @@ def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
     assert capture.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["spar.c3d"]
     named_like_a_capture = runner.invoke(app, ["ingest", str(capture), "-o", str(tmp_path / "takes.c3d")])
     assert named_like_a_capture.exit_code == 2
-    assert "takes.c3d: the takes file is HDF5; name it .h5, not .c3d" in " ".join(named_like_a_capture.stderr.split())
+    assert ("takes.c3d: the takes file is HDF5; name it *.h5 (nothing written)"
+            in " ".join(named_like_a_capture.stderr.split()))
     assert not (tmp_path / "takes.c3d").exists()
+    # Any other name used to be taken: `-o RUN/checkpoints/last.pt` replaced a checkpoint.
+    checkpoint = tmp_path / "last.pt"
+    checkpoint.write_bytes(b"hours of training")
+    result = runner.invoke(app, ["ingest", str(capture), "-o", str(checkpoint)])
+    assert result.exit_code == 2 and "last.pt: the takes file is HDF5; name it *.h5" in " ".join(result.stderr.split())
+    assert checkpoint.read_bytes() == b"hours of training"
+    assert runner.invoke(app, ["ingest", str(capture), "-o", str(tmp_path / "takes.HDF5")]).exit_code == 0
 
 
 @pytest.mark.shared

@@ -421,12 +421,17 @@ def test_retarget_refuses_takes_with_nothing_to_fit(tmp_path: Path) -> None:
     assert not ds.exists() and not duo.exists()
     # outputs that would replace the takes file, or each other, are refused before any fit
     before = path.read_bytes()
+    checkpoint = tmp_path / "last.pt"
+    checkpoint.write_bytes(b"hours of training")
     for single, interaction, message in ((path, duo, "takes.h5: is also an input of this command"),
-                                         (ds, ds, "ds.h5: is given for two outputs")):
+                                         (ds, ds, "ds.h5: is given for two outputs"),
+                                         (checkpoint, duo, "last.pt: a dataset is HDF5; name it *.h5"),
+                                         (ds, checkpoint, "last.pt: a dataset is HDF5; name it *.h5")):
         res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(single), "--interaction",
                                        str(interaction)])
         assert res.exit_code == 2 and message in " ".join(res.output.split()), res.output
     assert path.read_bytes() == before and not ds.exists() and not duo.exists()
+    assert checkpoint.read_bytes() == b"hours of training"
 
 
 @pytest.mark.slow

@@ -30,8 +30,8 @@ import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.data.takes import atomic_path
-from maaip.errors import MaaipError, require_file
+from maaip.data.takes import HDF5_SUFFIXES, atomic_path
+from maaip.errors import MaaipError, require_distinct, require_file, require_suffix
 from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
 from maaip.sim.kinematics import body_states_from_motion, motion_qvel
 from maaip.sim.observations import FULL_SIZE, FULL_SPEC, SELF_SIZE, BodyStates, observe, observe_self
@@ -45,6 +45,7 @@ _BODY_FIELDS = ("pos", "quat", "linvel", "angvel")
 __all__ = [
     "DatasetError", "MotionClip", "SingleDataset", "InteractionDataset", "build_single", "build_interaction",
     "write_single", "write_interaction", "read_single", "read_interaction", "motion_qvel", "require_policy_rate",
+    "check_dataset_outputs",
 ]
 
 
@@ -202,6 +203,14 @@ def _write_clip(group: h5py.Group, clip: MotionClip) -> None:
     states = clip.body_states()
     for name in _BODY_FIELDS:
         _array(group, f"body_{name}", getattr(states, name), np.float32)
+
+
+def check_dataset_outputs(single: Path | str, interaction: Path | str, takes: Path | str) -> None:
+    """Refuse, before minutes of fitting, dataset paths that would replace the takes file, each
+    other, or a file of another format (``--single RUN/checkpoints/last.pt``)."""
+    for path in (single, interaction):
+        require_suffix(path, HDF5_SUFFIXES, "a dataset is HDF5", DatasetError)
+    require_distinct([single, interaction], [takes], DatasetError)
 
 
 def write_single(path: Path | str, ds: SingleDataset) -> None:

@@ -39,8 +39,8 @@ from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take
 from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
-from maaip.data.takes import ActorTake, Clip, Take, write_takes
-from maaip.errors import MaaipError, require_distinct
+from maaip.data.takes import HDF5_SUFFIXES, ActorTake, Clip, Take, write_takes
+from maaip.errors import MaaipError, require_distinct, require_suffix
 
 
 class IngestError(MaaipError, ValueError):
@@ -258,8 +258,8 @@ def ingest(
         raise IngestError(f"{', '.join(str(p) for p in paths)}: no capture file ({', '.join(CAPTURE_EXTENSIONS)}) "
                           "in it; nothing written")
     require_distinct([output], [f for spec in specs for f in spec.files], IngestError)
-    if Path(output).suffix.lower() in CAPTURE_EXTENSIONS:  # the next ingest of its folder would trip on it
-        raise IngestError(f"{output}: the takes file is HDF5; name it .h5, not {Path(output).suffix}")
+    # Not a capture's suffix either: the next ingest of its folder would trip on it.
+    require_suffix(output, HDF5_SUFFIXES, "the takes file is HDF5", IngestError)
     takes: list[Take] = []
     summaries: list[TakeSummary] = []
     errors: list[dict[str, str]] = []

@@ -33,6 +33,7 @@ from maaip.errors import MaaipError, OutputError, require_file
 
 SCHEMA = "maaip.takes"
 SCHEMA_VERSION = 1
+HDF5_SUFFIXES = (".h5", ".hdf5")  # what our HDF5 writers take as a name
 
 
 @dataclass
