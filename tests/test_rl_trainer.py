@@ -172,6 +172,19 @@ def test_cli_refuses_a_stale_dataset(datasets, tmp_path: Path) -> None:
     assert not (tmp_path / "run").exists()
 
 
+def test_cli_names_a_bad_option_value(datasets, tmp_path: Path) -> None:
+    ds, duo = datasets
+    cases = [(["--device", "tpu"], "run.device must be cpu, cuda or cuda:N, got 'tpu'"),  # was torch's traceback
+             (["--envs", "0"], "run.n_envs must be >= 1, got 0"),
+             (["--iterations", "-3"], "run.iterations must be >= 0, got -3")]
+    for args, message in cases:
+        result = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), *args,
+                                          "--out", str(tmp_path / "run")])
+        assert result.exit_code == 2, result.output
+        assert message in result.stderr and "Traceback" not in result.output
+        assert not (tmp_path / "run").exists()
+
+
 def test_sigterm_saves_a_checkpoint_and_stops(datasets, tmp_path: Path) -> None:
     import os
     import signal

@@ -7,6 +7,7 @@ with ``--config`` overrides the preset section by section (unknown keys are refu
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -205,8 +206,12 @@ class TrainConfig:
                               "disc.interaction_statistics = \"demonstrations\"; set both or neither")
         if self.disc.loss not in DISC_LOSSES:
             raise ConfigError(f"disc.loss must be one of {', '.join(DISC_LOSSES)}, got {self.disc.loss!r}")
-        if self.run.n_envs < 1 or self.run.horizon < 1 or self.run.iterations < 0:
-            raise ConfigError("run.n_envs and run.horizon must be >= 1 and run.iterations >= 0")
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.run.device):  # torch's own error is a traceback
+            raise ConfigError(f"run.device must be cpu, cuda or cuda:N, got {self.run.device!r}")
+        for name, value, least in (("n_envs", self.run.n_envs, 1), ("horizon", self.run.horizon, 1),
+                                   ("iterations", self.run.iterations, 0)):
+            if value < least:
+                raise ConfigError(f"run.{name} must be >= {least}, got {value}")
         if self.run.max_episode_steps < 1:
             raise ConfigError(f"run.max_episode_steps must be >= 1, got {self.run.max_episode_steps}")
         if min(self.run.torch_threads, self.run.physics_threads, self.run.update_threads) < 0:
