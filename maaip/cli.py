@@ -64,7 +64,7 @@ def simulate(
     actions: Annotated[str, typer.Option(help="random or zero.")] = "random",
     action_scale: Annotated[float, typer.Option(help="Std of random actions, as a share of each joint's bound.")] = 0.3,
     spacing: Annotated[float, typer.Option(help="Distance between the fighters at start (m).")] = 1.5,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed.", min=0)] = 0,
     threads: Annotated[int, typer.Option(help="Physics threads (0: all cores).")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
@@ -278,7 +278,7 @@ def synth(
     output: Annotated[str, typer.Option("-o", "--output", help="Folder for the .c3d files and their truth.")],
     seconds: Annotated[float, typer.Option(help="Length of the two-fighter sparring take (s, >= 6).")] = 20.0,
     shadow_seconds: Annotated[float, typer.Option(help="Length of the shadow-boxing take (s, >= 4).")] = 10.0,
-    seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).", min=0)] = 0,
     force: Annotated[bool, typer.Option("--force", help="Replace spar.c3d, shadow.c3d and their truth "
                                                         "if the folder has them.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
@@ -318,7 +318,7 @@ def train(
     out: Annotated[Optional[str], typer.Option(help="Run folder (default runs/DATE-TIME).")] = None,
     resume: Annotated[Optional[str], typer.Option(help="Run folder to continue from its last checkpoint.")] = None,
     device: Annotated[Optional[str], typer.Option(help="cpu or cuda.")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Random seed.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Random seed.", min=0)] = None,
     iterations: Annotated[Optional[int], typer.Option(help="Total iterations (a resumed run continues up to it).")] = None,
     disc_loss: Annotated[Optional[str], typer.Option("--disc-loss", help="gail or lsgan.")] = None,
     envs: Annotated[Optional[int], typer.Option(help="Environments per process.")] = None,
@@ -411,7 +411,7 @@ def report_imitation(
     interaction: Annotated[str, typer.Option(help="The interaction dataset (duo.h5).")],
     envs: Annotated[int, typer.Option(help="Seeded scenes rolled out.", min=1)] = 8,
     steps: Annotated[int, typer.Option(help="Policy steps per scene.", min=1)] = 300,
-    seed: Annotated[int, typer.Option(help="Seed of the scenes.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the scenes.", min=0)] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Discriminator-free imitation scores of a run's rollouts against the datasets."""
@@ -559,7 +559,7 @@ def report_damage(
     runs: Annotated[list[str], typer.Argument(help="Trained run folders.")],
     episodes: Annotated[int, typer.Option(help="Seeded episodes per run (the paper: 32).")] = 32,
     length: Annotated[int, typer.Option(help="Policy steps per episode (the paper: 1200).")] = 1200,
-    seed: Annotated[int, typer.Option(help="Seed of the initial states (the same for every run).")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the initial states (the same for every run).", min=0)] = 0,
     out: Annotated[str, typer.Option(help="Folder for damage.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,
@@ -576,7 +576,7 @@ def report_heading(
     runs: Annotated[list[str], typer.Argument(help="Trained run folders.")],
     episodes: Annotated[int, typer.Option(help="Seeded episodes per run (the paper: 32).")] = 32,
     length: Annotated[int, typer.Option(help="Policy steps per episode (the paper: 500).")] = 500,
-    seed: Annotated[int, typer.Option(help="Seed of the initial states and targets.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the initial states and targets.", min=0)] = 0,
     out: Annotated[str, typer.Option(help="Folder for heading.csv/.md/.json/.png.")] = "reports",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     starts_from: StartsFrom = None,

@@ -427,6 +427,9 @@ def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(run
     bad = runner.invoke(app, [*args, "--on-fall", "sideways"])
     assert bad.exit_code == 2 and "sideways" in bad.output and "Traceback" not in bad.output
     assert len(bad.output.strip().splitlines()) == 1
+    negative_seed = runner.invoke(app, [*args, "--seed", "-5"])  # was numpy's traceback
+    assert negative_seed.exit_code == 2 and "Invalid value for '--seed'" in negative_seed.output
+    assert "Traceback" not in negative_seed.output
 
 
 def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path) -> None:

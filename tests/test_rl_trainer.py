@@ -176,7 +176,8 @@ def test_cli_names_a_bad_option_value(datasets, tmp_path: Path) -> None:
     ds, duo = datasets
     cases = [(["--device", "tpu"], "run.device must be cpu, cuda or cuda:N, got 'tpu'"),  # was torch's traceback
              (["--envs", "0"], "run.n_envs must be >= 1, got 0"),
-             (["--iterations", "-3"], "run.iterations must be >= 0, got -3")]
+             (["--iterations", "-3"], "run.iterations must be >= 0, got -3"),
+             (["--seed", "-1"], "Invalid value for '--seed'")]  # was numpy's traceback
     for args, message in cases:
         result = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), *args,
                                           "--out", str(tmp_path / "run")])

@@ -209,7 +209,7 @@ class TrainConfig:
         if not re.fullmatch(r"cpu|cuda(:\d+)?", self.run.device):  # torch's own error is a traceback
             raise ConfigError(f"run.device must be cpu, cuda or cuda:N, got {self.run.device!r}")
         for name, value, least in (("n_envs", self.run.n_envs, 1), ("horizon", self.run.horizon, 1),
-                                   ("iterations", self.run.iterations, 0)):
+                                   ("iterations", self.run.iterations, 0), ("seed", self.run.seed, 0)):
             if value < least:
                 raise ConfigError(f"run.{name} must be >= {least}, got {value}")
         if self.run.max_episode_steps < 1:
