@@ -62,10 +62,10 @@ def simulate(
     envs: Annotated[int, typer.Option(help="Number of scenes stepped together.")] = 16,
     seconds: Annotated[float, typer.Option(help="Simulated seconds per scene.")] = 5.0,
     actions: Annotated[str, typer.Option(help="random or zero.")] = "random",
-    action_scale: Annotated[float, typer.Option(help="Std of random actions, as a share of each joint's bound.")] = 0.3,
+    action_scale: Annotated[float, typer.Option(help="Std of random actions, as a share of each joint's bound.", min=0.0)] = 0.3,
     spacing: Annotated[float, typer.Option(help="Distance between the fighters at start (m).")] = 1.5,
     seed: Annotated[int, typer.Option(help="Random seed.", min=0)] = 0,
-    threads: Annotated[int, typer.Option(help="Physics threads (0: all cores).")] = 0,
+    threads: Annotated[int, typer.Option(help="Physics threads (0: all cores).", min=0)] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Run a bout with random (or zero) actions and report speed, falls, blow-ups and damage."""

@@ -40,8 +40,10 @@ def run_bout(
     """
     if actions not in ("random", "zero"):
         raise ValueError(f"actions must be 'random' or 'zero', got {actions!r}")
-    if envs < 1 or seconds <= 0:
-        raise ValueError("envs must be >= 1 and seconds > 0")
+    if envs < 1:
+        raise ValueError(f"--envs must be >= 1, got {envs}")
+    if not seconds > 0:
+        raise ValueError(f"--seconds must be > 0, got {seconds:g}")
     env = FightEnv(envs, seed=seed, config=EnvConfig(spacing=spacing, random_start=False), n_threads=n_threads)
     rng = np.random.default_rng(seed + 1)
     low, high = action_bounds()
