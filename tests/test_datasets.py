@@ -146,6 +146,14 @@ def test_inspect_describes_valid_files_and_rejects_tampered_ones(tmp_path, pair)
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
     result = CliRunner().invoke(app, ["inspect", str(tmp_path / "junk.h5")])
     assert result.exit_code == 2 and "junk.h5" in result.output
+    # A run (or its checkpoint) is not a data file; the error says where a run's facts are.
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "run" / "checkpoints" / "last.pt").write_bytes(b"")
+    for path, what in ((tmp_path / "run", "a training run"),
+                       (tmp_path / "run" / "checkpoints" / "last.pt", "a training checkpoint")):
+        result = CliRunner().invoke(app, ["inspect", str(path)])
+        assert result.exit_code == 2
+        assert f"{path}: {what}, not a data file; inspect reads takes.h5, ds.h5 and duo.h5" in " ".join(result.stderr.split())
 
 
 def test_inspect_table_rounds_figures_that_json_keeps_whole() -> None:

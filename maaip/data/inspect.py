@@ -14,7 +14,14 @@ from maaip.errors import require_file
 from maaip.sim.observations import FULL_SPEC
 
 
+_RUN_HINT = ("inspect reads takes.h5, ds.h5 and duo.h5; a run's settings are in its config.toml, its "
+             "progress in its metrics.csv (maaip report curves RUN)")
+
+
 def _kind(path: Path) -> str:
+    if (path.is_dir() and (path / "checkpoints").is_dir()) or (path.is_file() and path.suffix == ".pt"):
+        what = "a training run" if path.is_dir() else "a training checkpoint"
+        raise DatasetError(f"{path}: {what}, not a data file; {_RUN_HINT}")
     require_file(path, DatasetError)
     try:
         with h5py.File(path, "r") as h5:
