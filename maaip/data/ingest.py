@@ -258,7 +258,7 @@ def ingest(
         raise IngestError(f"{', '.join(str(p) for p in paths)}: no capture file ({', '.join(CAPTURE_EXTENSIONS)}) "
                           "in it; nothing written")
     require_distinct([output], [f for spec in specs for f in spec.files], IngestError)
-    # Not a capture's suffix either: the next ingest of its folder would trip on it.
+    # An .h5 name also keeps the next ingest of its folder from reading it as a capture.
     require_suffix(output, HDF5_SUFFIXES, "the takes file is HDF5", IngestError)
     takes: list[Take] = []
     summaries: list[TakeSummary] = []

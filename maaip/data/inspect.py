@@ -19,7 +19,7 @@ _RUN_HINT = ("inspect reads takes.h5, ds.h5 and duo.h5; a run's settings are in 
 
 
 def _kind(path: Path) -> str:
-    if (path.is_dir() and (path / "checkpoints").is_dir()) or (path.is_file() and path.suffix == ".pt"):
+    if (path.is_dir() and (path / "checkpoints").is_dir()) or (path.is_file() and path.suffix.lower() == ".pt"):
         what = "a training run" if path.is_dir() else "a training checkpoint"
         raise DatasetError(f"{path}: {what}, not a data file; {_RUN_HINT}")
     require_file(path, DatasetError)
