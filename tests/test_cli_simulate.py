@@ -35,6 +35,7 @@ def test_simulate_rejects_an_unknown_action_mode_with_one_line_and_exit_2() -> N
 def test_simulate_names_the_value_out_of_range() -> None:
     for args, message in ((["--envs", "0"], "--envs must be >= 1, got 0"), (["--seconds", "0"], "--seconds must be > 0, got 0"),
                           (["--threads", "-1"], "Invalid value for '--threads'"),  # was taken
+                          (["--spacing", "nan"], "--spacing must be a distance in metres, 0 or more, got nan"),
                           (["--action-scale", "-1"], "Invalid value for '--action-scale'")):
         result = runner.invoke(app, ["simulate", "--envs", "1", "--seconds", "0.1", *args])
         assert result.exit_code == 2, (args, result.output)

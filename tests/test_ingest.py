@@ -119,8 +119,12 @@ def test_bad_options_and_bracketed_paths(tmp_path: Path) -> None:
     folder.mkdir()
     _synthetic_c3d(folder / "spar.c3d", burst=False)
     out = folder / "t.h5"
-    bad = runner.invoke(app, ["ingest", str(folder), "-o", str(out), "--max-gap-ms", "-1"])
-    assert bad.exit_code == 2 and "the longest gap to fill must be 0 or more, got -1 ms" in bad.stderr
+    for args, message in ((["--max-gap-ms", "-1"], "the longest gap to fill must be a finite 0 ms or more, got -1 ms"),
+                          (["--max-gap-ms", "nan"], "got nan ms"),  # nan passed the check, then crashed
+                          (["--rate", "nan"], "output rate must be positive, got nan")):
+        bad = runner.invoke(app, ["ingest", str(folder), "-o", str(out), *args])
+        assert bad.exit_code == 2 and message in " ".join(bad.stderr.split()), bad.output
+        assert "Traceback" not in bad.output
     assert not out.exists()
     result = runner.invoke(app, ["ingest", str(folder), "-o", str(out)])
     assert result.exit_code == 0, result.output

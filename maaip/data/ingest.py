@@ -27,6 +27,7 @@ For scoring a detector against ground truth, :func:`sample_masks` returns the pe
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -248,10 +249,10 @@ def ingest(
     bad ``--markerset``); per-take problems are collected in ``IngestResult.errors``.
     """
     config = config or IngestConfig()
-    if config.rate_out <= 0:
+    if not (math.isfinite(config.rate_out) and config.rate_out > 0):  # nan passed a plain `<= 0`
         raise IngestError(f"output rate must be positive, got {config.rate_out}")
-    if config.cleaning.max_gap_s < 0:
-        raise IngestError(f"the longest gap to fill must be 0 or more, got {config.cleaning.max_gap_s * 1000:g} ms")
+    if not (math.isfinite(config.cleaning.max_gap_s) and config.cleaning.max_gap_s >= 0):
+        raise IngestError(f"the longest gap to fill must be a finite 0 ms or more, got {config.cleaning.max_gap_s * 1000:g} ms")
     markerset = load_markerset(config.markerset) if config.markerset else None
     specs = discover_inputs([Path(p) for p in paths])
     if not specs:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 
@@ -44,6 +45,8 @@ def run_bout(
         raise ValueError(f"--envs must be >= 1, got {envs}")
     if not seconds > 0:
         raise ValueError(f"--seconds must be > 0, got {seconds:g}")
+    if not (math.isfinite(spacing) and spacing >= 0):
+        raise ValueError(f"--spacing must be a distance in metres, 0 or more, got {spacing:g}")
     env = FightEnv(envs, seed=seed, config=EnvConfig(spacing=spacing, random_start=False), n_threads=n_threads)
     rng = np.random.default_rng(seed + 1)
     low, high = action_bounds()
