@@ -301,8 +301,13 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
         from_dict({"run": {"n_envs": "many"}})
     with pytest.raises(ConfigError, match=r"reward weights must be finite and >= 0, got reward.w_control = -1.0"):
         from_dict({"reward": {"w_control": -1}})
-    with pytest.raises(ConfigError, match=r"reward.w_motion = nan"):
+    with pytest.raises(ConfigError, match=r"reward.w_motion must be a finite number, got nan"):
         from_dict({"reward": {"w_motion": float("nan")}})
+    (tmp_path / "nan.toml").write_text("[ppo]\ngamma = nan\n")  # TOML's own nan: it trained on, learning nothing
+    with pytest.raises(ConfigError, match=r"nan.toml: ppo.gamma must be a finite number, got nan"):
+        load_toml(tmp_path / "nan.toml")
+    with pytest.raises(ConfigError, match=r"ppo.max_grad_norm must be a finite number, got inf"):
+        from_dict({"ppo": {"max_grad_norm": float("inf")}})
     zero = from_dict({"reward": {"w_interaction": 0}}).reward.w_interaction
     assert zero == 0.0 and isinstance(zero, float)  # TOML integers in float fields are read as floats
     with pytest.raises(ConfigError, match=r"run.start_separation must be two finite distances 0.6 <= LO <= HI"):

@@ -194,6 +194,13 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def validate(self) -> "TrainConfig":
+        for section in fields(self):  # TOML has nan and inf: `gamma = nan` trained on, learning nothing
+            part = getattr(self, section.name)
+            for option in fields(part):
+                value = getattr(part, option.name)
+                if any(isinstance(v, float) and not math.isfinite(v)
+                       for v in (value if isinstance(value, (list, tuple)) else [value])):
+                    raise ConfigError(f"{section.name}.{option.name} must be a finite number, got {value!r}")
         if self.reward.control not in CONTROL_TASKS:
             raise ConfigError(f"reward.control must be one of {', '.join(CONTROL_TASKS)}, got {self.reward.control!r}")
         if self.disc.interaction_statistics not in DISC_STATISTICS:
