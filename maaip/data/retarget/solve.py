@@ -503,14 +503,22 @@ def multistart(solver: Solver, targets: Targets, init: Pose, iterations: int = 6
     return Pose(fitted.root_pos[flat(best_total)], fitted.root_rot[flat(best_total)], hinges).to(DTYPE)
 
 
-#: A limb fits "well" below this RMS point residual (m), or below twice the clip's 10th percentile.
+#: A limb fits "well" below this RMS point residual (m).
 LIMB_OK = 0.015
 
 
 def screened_multistart(solver: Solver, targets: Targets, init: Pose, iterations: int = 6) -> Pose:
-    """Solve from ``init``; re-solve from every seed (:func:`multistart`) only the frames where a
-    limb fits badly (RMS over ``max(LIMB_OK, 2 x 10th percentile)``): most frames converge from the rest
-    pose, and the seeds cost ten solves each."""
+    """Solve from ``init``; re-solve from every seed (:func:`multistart`) the frames where a limb
+    fits worse than ``LIMB_OK`` RMS: most marker frames converge from the rest pose, and the
+    seeds cost ten solves each.
+
+    The bar is absolute: a clip whose frames mostly start in the wrong basin (a boxing guard
+    given as BVH joint centres, one point per body) must not set it. The seeds start from
+    ``init``, not from the first solve, where a limb in the wrong basin has dragged the trunk
+    along. Each limb then comes from its own best seed and the trunk from the best seed overall,
+    so the frames are solved once more from that mix, and keep the first solve where it is
+    still better.
+    """
     free = Solver(FitSettings(**{**solver.settings.__dict__, "smooth_root_pos": 0.0, "smooth_root_rot": 0.0,
                                  "smooth_hinges": 0.0}), None, solver.dtype)
     first = free.solve(targets, init, iterations).pose
@@ -519,15 +527,21 @@ def screened_multistart(solver: Solver, targets: Targets, init: Pose, iterations
     weights = torch.stack([(t32.weight * torch.as_tensor(np.isin(t32.body.numpy(), bodies), dtype=t32.weight.dtype)
                             ).sum(1) for bodies, _ in limbs()], dim=1)
     rms = (err / weights.clamp_min(1e-9)).sqrt()
-    # relative to the best-fitting tenth: a median would hide a clip whose frames mostly went wrong
-    limit = torch.maximum(torch.full_like(rms[0], LIMB_OK), 2 * torch.quantile(rms, 0.1, dim=0))
-    bad = np.flatnonzero(((rms > limit) & (weights > 0)).any(1).numpy())
+    bad = np.flatnonzero(((rms > LIMB_OK) & (weights > 0)).any(1).numpy())
     if len(bad) == 0:
         return first
     idx = torch.as_tensor(bad)
-    redone = multistart(solver, targets.subset(bad), first.take(idx), iterations)
+    subset = targets.subset(bad)
+    mixed = multistart(solver, subset, init.take(idx), iterations)
+    redone = free.solve(subset, mixed, iterations).pose
+    before = first.take(idx)
+    kept = free.cost(before.to(solver.dtype), subset.to(solver.dtype)) < free.cost(redone.to(solver.dtype),
+                                                                                     subset.to(solver.dtype))
     out = first.clone()
-    out.root_pos[idx], out.root_rot[idx], out.hinges[idx] = redone.root_pos, redone.root_rot, redone.hinges
+    for name in ("root_pos", "root_rot", "hinges"):
+        chosen = torch.where(kept.view(-1, *[1] * (getattr(redone, name).dim() - 1)),
+                             getattr(before, name).to(getattr(redone, name).dtype), getattr(redone, name))
+        getattr(out, name)[idx] = chosen.to(getattr(out, name).dtype)
     return out
 
 
