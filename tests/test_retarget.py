@@ -458,3 +458,29 @@ def test_synth_ingest_retarget_recovers_the_truth(tmp_path: Path) -> None:
         errs.append(hinge_error_deg(fit.qpos, truth))
         assert fit.errors["marker_rmse_mm"] <= 10.0
     assert np.concatenate(errs).mean() <= 5.0
+
+
+def test_an_exported_bvh_retargets_back_to_its_motion(tmp_path: Path) -> None:
+    """`maaip export-bvh` -> ingest -> retarget gives the motion back (an animator's round trip
+    through Blender). The shadow-boxing guard, elbows bent ~130 deg, is what a rest-pose start gets
+    wrong with one target per body: the warm start used to leave the hands 30 cm off."""
+    from maaip.data.ingest import ingest
+    from maaip.data.synth.take import make_shadow
+    from maaip.data.takes import read_takes
+    from maaip.eval.bvh_export import write_bvh
+
+    synth = make_shadow(4.0, seed=2)
+    qpos = synth.qpos[0, :: int(round(synth.rate / RATE))].astype(float)
+    write_bvh(tmp_path / "shadow.bvh", qpos, RATE)
+    result = ingest([tmp_path / "shadow.bvh"], tmp_path / "takes.h5")
+    assert not result.errors
+    take = read_takes(tmp_path / "takes.h5")[0]
+    fit = retarget_take(take)
+    (clip,) = fit.actors["actor"]
+    assert actor_targets(take, "actor", take.actors["actor"], RetargetSettings()).source == "maaip"
+    assert clip.qpos.shape == qpos.shape
+    expected = forward_kinematics_qpos(qpos).pos.numpy()
+    got = forward_kinematics_qpos(clip.qpos).pos.numpy()
+    error = np.linalg.norm(got - expected, axis=-1)  # (T, 15) body origins
+    assert error.max() < 0.015, np.round(error.max(0) * 1000, 1)
+    assert hinge_error_deg(clip.qpos, qpos).mean() < 2.0

@@ -1,6 +1,6 @@
 """Joint maps: which BVH joint is a target at which point of the humanoid.
 
-A joint map is a TOML file (built in: ``maaip/data/jointmaps/{cmu,bandai_namco,generic}.toml``)::
+A joint map is a TOML file (built in: ``maaip/data/jointmaps/{cmu,bandai_namco,generic,maaip}.toml``)::
 
     name = "cmu"
     description = "CMU mocap (ASF joint names)"
@@ -32,7 +32,7 @@ from maaip.data.markersets import split_label
 from maaip.errors import MaaipError, read_toml
 from maaip.sim.humanoid import BODY_NAMES
 
-BUILTIN_JOINT_MAPS: tuple[str, ...] = ("cmu", "bandai_namco", "generic")
+BUILTIN_JOINT_MAPS: tuple[str, ...] = ("cmu", "bandai_namco", "generic", "maaip")
 #: Lever arm of the orientation points (m).
 ORIENT_LEVER = 0.1
 
