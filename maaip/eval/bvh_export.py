@@ -3,7 +3,8 @@
 Skeleton: the simulation humanoid's 15 bodies, named as ``BODY_NAMES`` (pelvis is ROOT), in
 the MJCF's tree; a joint sits at its body's origin and its OFFSET is the body position in its
 parent (``body_pos``). Leaf bodies (head, hands, feet) end in an End Site at the tip of their
-largest geom (head top, glove tip, toe), so tools draw bones of the right length.
+largest geom (head top, glove tip, toe), so tools draw bones of the right length. ``maaip ingest``
+reads the file back (joint map ``maaip``, ``maaip/data/jointmaps/maaip.toml``).
 
 Axes and units: BVH's usual Y-up, centimetres (Blender's importer defaults). The simulator is
 Z-up, x forward; a world vector maps to file axes by C^T with C = [[1,0,0],[0,0,-1],[0,1,0]]
