@@ -531,17 +531,15 @@ def screened_multistart(solver: Solver, targets: Targets, init: Pose, iterations
     if len(bad) == 0:
         return first
     idx = torch.as_tensor(bad)
-    subset = targets.subset(bad)
-    mixed = multistart(solver, subset, init.take(idx), iterations)
-    redone = free.solve(subset, mixed, iterations).pose
-    before = first.take(idx)
-    kept = free.cost(before.to(solver.dtype), subset.to(solver.dtype)) < free.cost(redone.to(solver.dtype),
-                                                                                     subset.to(solver.dtype))
+    redone = free.solve(targets.subset(bad), multistart(solver, targets.subset(bad), init.take(idx), iterations),
+                        iterations).pose
+    subset = t32.subset(bad)
+    before = first.take(idx).to(solver.dtype)
+    won = torch.nonzero(free.cost(redone.to(solver.dtype), subset) < free.cost(before, subset)).flatten()
     out = first.clone()
-    for name in ("root_pos", "root_rot", "hinges"):
-        chosen = torch.where(kept.view(-1, *[1] * (getattr(redone, name).dim() - 1)),
-                             getattr(before, name).to(getattr(redone, name).dtype), getattr(redone, name))
-        getattr(out, name)[idx] = chosen.to(getattr(out, name).dtype)
+    frames = idx[won]
+    out.root_pos[frames], out.root_rot[frames], out.hinges[frames] = (redone.root_pos[won], redone.root_rot[won],
+                                                                      redone.hinges[won])
     return out
 
 
