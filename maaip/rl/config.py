@@ -194,7 +194,9 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def validate(self) -> "TrainConfig":
-        for section in fields(self):  # TOML has nan and inf: `gamma = nan` trained on, learning nothing
+        # TOML has nan and inf (`gamma = nan` trained on, learning nothing): every number is checked
+        # here once, so the range checks below need not repeat it.
+        for section in fields(self):
             part = getattr(self, section.name)
             for option in fields(part):
                 value = getattr(part, option.name)
@@ -234,13 +236,13 @@ class TrainConfig:
             raise ConfigError("run.rsi_probability must be in [0, 1]")
         separation = self.run.start_separation
         if not (len(separation) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                             and math.isfinite(v) for v in separation)
+                                             for v in separation)
                 and MIN_START_SEPARATION <= separation[0] <= separation[1]):
             raise ConfigError(f"run.start_separation must be two finite distances "
                               f"{MIN_START_SEPARATION:g} <= LO <= HI (m), got {separation!r}")
         self.run.start_separation = [float(v) for v in separation]
         weights = {k: getattr(self.reward, k) for k in REWARD_WEIGHTS}
-        bad = [f"reward.{k} = {v}" for k, v in weights.items() if not (math.isfinite(v) and v >= 0.0)]
+        bad = [f"reward.{k} = {v}" for k, v in weights.items() if not v >= 0.0]
         if bad:
             raise ConfigError(f"reward weights must be finite and >= 0, got {', '.join(bad)}")
         if not 0.0 <= self.reward.approach_weight <= 1.0:
@@ -261,9 +263,9 @@ class TrainConfig:
         for key in ("damage_scale", "keep_away_reach", "keep_away_error_scale", "retreat_speed",
                     "retreat_error_scale", "retreat_reach"):
             value = getattr(self.reward, key)
-            if not (math.isfinite(value) and value > 0.0):
+            if not value > 0.0:
                 raise ConfigError(f"reward.{key} must be finite and > 0, got {value}")
-        if not (math.isfinite(self.reward.keep_away_min_height) and self.reward.keep_away_min_height >= 0.0):
+        if not self.reward.keep_away_min_height >= 0.0:
             raise ConfigError(f"reward.keep_away_min_height must be finite and >= 0, got "
                               f"{self.reward.keep_away_min_height}")
         return self

@@ -531,9 +531,9 @@ def screened_multistart(solver: Solver, targets: Targets, init: Pose, iterations
     if len(bad) == 0:
         return first
     idx = torch.as_tensor(bad)
-    redone = free.solve(targets.subset(bad), multistart(solver, targets.subset(bad), init.take(idx), iterations),
-                        iterations).pose
-    subset = t32.subset(bad)
+    subset = targets.subset(bad)
+    redone = free.solve(subset, multistart(solver, subset, init.take(idx), iterations), iterations).pose
+    subset = subset.to(solver.dtype)
     before = first.take(idx).to(solver.dtype)
     won = torch.nonzero(free.cost(redone.to(solver.dtype), subset) < free.cost(before, subset)).flatten()
     out = first.clone()
