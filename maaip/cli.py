@@ -108,11 +108,35 @@ def inspect(
         typer.echo(json.dumps(summary))
         return
     table = Table(title=f"{summary['file']} ({summary['kind']})", show_header=False)
+    listed = []
     for key, value in summary.items():
         if key not in ("file", "kind"):
             value = readable_figures(value)
-            table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
+            records = records_table(key, value)
+            if records is not None:  # a table of its own below, at the full width
+                listed.append(records)
+                table.add_row(key, f"{len(value)} (below)")
+            else:
+                table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
     console.print(table)
+    for records in listed:
+        console.print(records)
+
+
+def records_table(title: str, value: Any) -> Table | None:
+    """A list of records that share their keys (a takes file's takes) as a table, a row each; else None."""
+    if not (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
+        return None
+    keys = list(value[0])
+    if any(list(v) != keys for v in value):
+        return None
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    for key in keys:
+        numeric = all(isinstance(v[key], (int, float)) for v in value)
+        table.add_column(key, justify="right" if numeric else "left", overflow="fold")
+    for record in value:
+        table.add_row(*(", ".join(map(str, v)) if isinstance(v, list) else str(v) for v in record.values()))
+    return table
 
 
 def readable_figures(value: Any) -> Any:
@@ -254,9 +278,11 @@ def retarget(
         say("error", error["error"])
     if not clips and not pairs:
         fail(f"{takes}: no take could be retargeted; nothing written")
-    table = Table(title=f"retarget: {takes}")
-    for column in ("take", "actor", "clip", "frames", "RMSE (mm)", "max (mm)", "foot pen. (mm)"):
-        table.add_column(column)
+    table = Table(title=f"retarget: {takes}", box=box.SIMPLE_HEAD, pad_edge=False)
+    for column in ("take", "actor"):  # folded, not cut: take names often differ only at the end
+        table.add_column(column, overflow="fold")
+    for column in ("clip", "frames", "RMSE\nmm", "max\nmm", "foot pen.\nmm"):
+        table.add_column(column, justify="right", no_wrap=True)
     for c in report["clips"]:
         table.add_row(c["take"], c["actor"], str(c["clip"]), str(c["frames"]), f"{c['marker_rmse_mm']:.1f}",
                       f"{c['max_error_mm']:.1f}", f"{c['foot_penetration_mm']:.1f}")

@@ -188,6 +188,46 @@ def test_a_take_that_cannot_be_fitted_is_skipped_and_the_others_written(tmp_path
     assert error["take"] == "upper" and "no markers on the right and left legs" in error["error"]
 
 
+def test_the_fit_table_names_every_take_whole_on_an_80_column_terminal(tmp_path: Path) -> None:
+    """Take names of one session often differ only at the end: the table folds them instead of
+    cutting them to the same 'session_2026_12_…' (as it did at 80 columns)."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    _, pos = markers_of(sway_motion(6))
+    names = ["session_2026_12_04_shadow_boxing_take_a", "session_2026_12_04_shadow_boxing_take_b"]
+    path = tmp_path / "takes.h5"
+    write_takes(path, [marker_take(name, {"A": pos}) for name in names])
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
+                                   "--interaction", str(tmp_path / "duo.h5")], env={"COLUMNS": "80"})
+    assert res.exit_code == 0, res.output
+    assert "…" not in res.stdout
+    rows = [line.split() for line in res.stdout.splitlines() if line.split()[:1] and line.split()[0].startswith("session")]
+    assert len(rows) == 2  # one row each; the rest of each name folds onto the next lines
+    folded = "".join(word for line in res.stdout.splitlines() for word in line.split()[:1])
+    assert all(name in folded for name in names)
+
+
+def test_inspect_lists_a_takes_files_takes_as_a_table(tmp_path: Path) -> None:
+    """One row per take (name, format, actors, rate, clips); it was one JSON blob wrapped over
+    the cell, where a take's name could only be found by reading the braces."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    _, pos = markers_of(sway_motion(6))
+    path = tmp_path / "takes.h5"
+    write_takes(path, [marker_take("shadow_a", {"A": pos}), marker_take("spar_b", {"A": pos, "B": pos})])
+    res = CliRunner().invoke(app, ["inspect", str(path)], env={"COLUMNS": "80"})
+    assert res.exit_code == 0, res.output
+    lines = [line.replace("│", " ").split() for line in res.stdout.splitlines()]
+    assert ["takes", "2", "(below)"] in lines
+    assert ["name", "format", "actors", "rate", "clips"] in lines
+    assert ["shadow_a", "c3d", "A", "30.0", "1"] in lines and ["spar_b", "c3d", "A,", "B", "30.0", "1"] in lines
+    assert "{" not in res.stdout
+
+
 @pytest.mark.shared
 def test_an_upper_body_capture_is_refused_by_the_command(shared_data: Path, tmp_path: Path) -> None:
     """The 23-marker C3D carries Plug-in Gait's upper body only: retarget says so in one line
