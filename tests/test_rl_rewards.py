@@ -278,8 +278,14 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
     path.write_text(dumps_toml(c))
     assert load_toml(path) == c
     assert paper_preset().policy.hidden == [1024, 1024, 512] and paper_preset().run.n_envs == 2048
-    with pytest.raises(ConfigError, match="unknown key run.nenvs"):
+    with pytest.raises(ConfigError, match=r"unknown key run.nenvs \(did you mean run.n_envs\?\)"):
         from_dict({"run": {"nenvs": 3}})
+    with pytest.raises(ConfigError, match=r"unknown key ppo.n_envs \(it is run.n_envs\)"):
+        from_dict({"ppo": {"n_envs": 3}})
+    with pytest.raises(ConfigError, match=r"unknown section \[rewards\] \(did you mean \[reward\]\?\)"):
+        from_dict({"rewards": {"control": "damage-min"}})
+    with pytest.raises(ConfigError, match=r"unknown key ppo.colour$"):
+        from_dict({"ppo": {"colour": 3}})
     with pytest.raises(ConfigError, match="reward.control"):
         from_dict({"reward": {"control": "dance"}})
     with pytest.raises(ConfigError, match="disc.interaction_statistics"):

@@ -6,6 +6,7 @@ with ``--config`` overrides the preset section by section (unknown keys are refu
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -361,7 +362,7 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
     known = {f.name: f for f in fields(config)}
     for section, values in data.items():
         if section not in known:
-            raise ConfigError(f"{source}: unknown section [{section}]")
+            raise ConfigError(f"{source}: unknown section [{section}]{_did_you_mean(section, known, '[{}]')}")
         if not isinstance(values, dict):
             raise ConfigError(f"{source}: [{section}] must be a table")
         current = getattr(config, section)
@@ -369,7 +370,11 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
         checked = {}
         for key, value in values.items():
             if key not in allowed:
-                raise ConfigError(f"{source}: unknown key {section}.{key}")
+                elsewhere = [f"{other}.{key}" for other in known if other != section
+                             and key in {f.name for f in fields(getattr(config, other))}]
+                hint = (f" (it is {elsewhere[0]})" if elsewhere
+                        else _did_you_mean(key, allowed, f"{section}.{{}}"))
+                raise ConfigError(f"{source}: unknown key {section}.{key}{hint}")
             expected = type(getattr(current, key))
             if expected is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
@@ -381,6 +386,12 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
         return replace(config, **updates).validate()
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
+
+
+def _did_you_mean(name: str, choices: Any, form: str) -> str:
+    """`` (did you mean X?)`` for the closest of ``choices`` to a mistyped ``name``, else ``""``."""
+    close = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {form.format(close[0])}?)" if close else ""
 
 
 def load_toml(path: Path | str, base: TrainConfig | None = None) -> TrainConfig:
