@@ -170,6 +170,28 @@ def test_every_real_c3d_reads_or_fails_cleanly(shared_data: Path) -> None:
         assert not (capture.positions == 0.0).all(axis=2).any()
 
 
+@pytest.mark.shared
+def test_qtm_labels_given_to_several_parts_are_joined(shared_data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """duplicate_labels.c3d (QTM): 12 labels name 2-5 points each, never two valid at one frame.
+    Read, each is one marker whose samples are its parts' samples (it was 48 points with
+    'TEMPD_2'-like names, 26 % valid; the markers hold 57 % of their frames)."""
+    path = shared_data / "c3d" / "qualisys" / "duplicate_labels.c3d"
+    joined = read_c3d(path)
+    with monkeypatch.context() as patch:
+        patch.setattr(c3d_module, "join_label_fragments", lambda capture: capture)
+        parts = read_c3d(path)
+    assert parts.n_points == 48 and joined.n_points == 22 and len(joined.metadata["joined_labels"]) == 12
+    assert not any("_" in label[-2:] for label in joined.labels) and "duplicate_labels" not in joined.metadata
+    for label, count in joined.metadata["joined_labels"].items():
+        columns = [parts.labels.index(label)] + [parts.labels.index(f"{label}_{k}") for k in range(2, count + 1)]
+        union = np.nansum(np.where(parts.valid[:, columns, None], parts.positions[:, columns], 0.0), axis=1)
+        seen = parts.valid[:, columns].any(axis=1)
+        mine = joined.labels.index(label)
+        np.testing.assert_array_equal(joined.valid[:, mine], seen)
+        np.testing.assert_array_equal(joined.positions[seen, mine], union[seen])
+    assert joined.valid.mean() == pytest.approx(0.571, abs=0.001) and parts.valid.mean() < 0.27
+
+
 def _encoding_groups(shared_data: Path) -> dict[str, list[Path]]:
     folder = shared_data / "c3d" / "encodings"
     return {
@@ -301,6 +323,34 @@ def test_labels2_extends_labels_beyond_255(tmp_path: Path) -> None:
     labels = [f"P{i:03d}" for i in range(300)]
     capture = read_c3d(write_c3d(tmp_path / "many.c3d", _walk_points(5, 300), labels=labels))
     assert capture.labels == labels
+
+
+def test_a_label_given_to_several_trajectory_parts_is_one_marker(tmp_path: Path) -> None:
+    """QTM writes a point per labelled part: "LHand" split in two parts that are never seen at
+    once and meet where the marker was is one trajectory; "RHand" seen twice at once is two
+    markers, as is "Head" whose second part starts 40 cm from where the first ended (40 m/s)."""
+    truth = _walk_points(20, 3)
+    xyz = np.full((20, 6, 3), np.nan)
+    fourth = np.full((20, 6), -1, dtype=np.int64)  # negative: invalid
+    parts = {0: range(0, 8), 1: range(10, 20),   # LHand, 2 frames missing between its parts
+             2: range(0, 12), 3: range(8, 20),    # RHand twice at frames 8-11
+             4: range(0, 10), 5: range(10, 20)}   # Head, second part 40 cm away
+    for column, frames in parts.items():
+        xyz[list(frames), column] = truth[list(frames), column // 2]
+        fourth[list(frames), column] = (column + 1) | (3 << 8)
+    xyz[10:, 5] += [400.0, 0.0, 0.0]
+    labels = ["LHand", "LHand", "RHand", "RHand", "Head", "Head"]
+    capture = read_c3d(write_c3d(tmp_path / "parts.c3d", xyz, labels=labels, fourth=fourth))
+    assert capture.labels == ["LHand", "RHand", "RHand_2", "Head", "Head_2"]
+    hand = capture.positions[:, 0]
+    frames = [*range(8), *range(10, 20)]
+    np.testing.assert_allclose(hand[frames], truth[frames, 0] / 1000.0, atol=1e-6)
+    assert np.isnan(hand[8:10]).all()
+    np.testing.assert_allclose(capture.residuals[frames, 0] / 0.1e-3, [1] * 8 + [2] * 10)  # each part's own
+    assert capture.metadata["joined_labels"] == {"LHand": 2}
+    assert capture.metadata["duplicate_labels"] == {"RHand": [1, 2], "Head": [3, 4]}  # columns of the result
+    assert capture.flags["int_wrap"].shape == (20, 5)
+    assert any("1 label given to several trajectory parts: each joined" in n for n in capture.metadata["notes"])
 
 
 def test_invalid_samples_and_residuals_in_metres(tmp_path: Path) -> None:

@@ -135,6 +135,17 @@ def test_gaps_zero_triplets_and_null_strings(tmp_path: Path) -> None:
         read_tsv(tmp_path / "dash.tsv")  # "-" is not the default null string
 
 
+def test_a_marker_named_twice_in_parts_is_one_trajectory(tmp_path: Path) -> None:
+    """QTM's TSV export too can name two columns alike: parts of one marker (never both seen)
+    become one, A and its part 'A_2' no longer read as two markers."""
+    header = "NO_OF_FRAMES\t3\nNO_OF_MARKERS\t2\nFREQUENCY\t100\nMARKER_NAMES\tA\tA\n"
+    text = header + "1\t2\t3\t0\t0\t0\n1.5\t2.5\t3.5\t0\t0\t0\n0\t0\t0\t2\t3\t4\n"
+    capture = read_tsv(_write(tmp_path, "parts.tsv", text))
+    assert capture.labels == ["A"] and capture.metadata["joined_labels"] == {"A": 2}
+    np.testing.assert_allclose(capture.positions[:, 0], [[0.001, 0.002, 0.003], [0.0015, 0.0025, 0.0035],
+                                                         [0.002, 0.003, 0.004]])
+
+
 def test_empty_null_string_keeps_trailing_gaps(tmp_path: Path) -> None:
     text = MINIMAL_HEADER + "1\t2\t3\t\t\t\n1\t2\t3\t4\t5\t6\t\n\t\t\t4\t5\t6\n"
     capture = read_tsv(_write(tmp_path, "empty_null.tsv", text), null_string="")

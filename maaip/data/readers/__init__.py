@@ -98,6 +98,82 @@ def unique_labels(labels: list[str]) -> tuple[list[str], dict[str, list[int]]]:
     return out, repeats
 
 
+#: Fastest a marker may seem to travel across the join of two fragments of one label (m/s; a
+#: glove peaks near 10 m/s in a punch). A faster join is two markers, and they are kept apart.
+FRAGMENT_JOIN_MAX_SPEED = 15.0
+
+
+def join_label_fragments(capture: Capture) -> Capture:
+    """Join the points that share a label into one trajectory where they are pieces of one marker.
+
+    QTM writes one point per labelled trajectory part, so a marker whose label was given to
+    several parts comes out as several points of one name (``unique_labels`` makes them
+    ``T8``, ``T8_2``, ...), each valid where the others are missing. The points of one label are
+    joined into its first when no two are valid at one frame and every hand-over from one to
+    the next (last valid sample of one, first of the next) is no faster than
+    :data:`FRAGMENT_JOIN_MAX_SPEED`; otherwise (two markers given one name) they stay apart.
+    Positions, residuals and flags move together; ``metadata["joined_labels"]`` counts the
+    points joined into each label, ``metadata["duplicate_labels"]`` keeps those left apart.
+    """
+    repeats: dict[str, list[int]] = capture.metadata.get("duplicate_labels") or {}
+    valid = capture.valid
+    times = np.asarray(capture.timestamps, dtype=np.float64)
+    joined: dict[str, int] = {}
+    drop: list[int] = []
+    positions = capture.positions.copy()
+    residuals = None if capture.residuals is None else capture.residuals.copy()
+    flags = {name: mask.copy() for name, mask in capture.flags.items()}
+    for label, columns in repeats.items():
+        owner = np.where(valid[:, columns], np.arange(len(columns)), -1)
+        if (valid[:, columns].sum(axis=1) > 1).any():
+            continue  # seen twice at once: two markers
+        frames = np.flatnonzero(owner.max(axis=1) >= 0)
+        who = owner.max(axis=1)[frames]
+        change = np.flatnonzero(who[1:] != who[:-1])
+        a, b = frames[change], frames[change + 1]
+        cols = np.asarray(columns)
+        step = np.linalg.norm(positions[b, cols[who[change + 1]]] - positions[a, cols[who[change]]], axis=-1)
+        if (step > FRAGMENT_JOIN_MAX_SPEED * (times[b] - times[a])).any():
+            continue
+        first, rest = columns[0], columns[1:]
+        for column in rest:
+            here = valid[:, column]
+            positions[here, first] = positions[here, column]
+            if residuals is not None:
+                residuals[here, first] = residuals[here, column]
+            for mask in flags.values():
+                mask[:, first] |= mask[:, column]
+        joined[label] = len(columns)
+        drop.extend(rest)
+    if not joined:
+        return capture
+    dropped = set(drop)
+    keep = [i for i in range(capture.n_points) if i not in dropped]
+    metadata = dict(capture.metadata)
+    renumbered = {old: new for new, old in enumerate(keep)}
+    apart = {label: [renumbered[c] for c in columns] for label, columns in repeats.items() if label not in joined}
+    if apart:
+        metadata["duplicate_labels"] = apart
+    else:
+        metadata.pop("duplicate_labels")
+    metadata["joined_labels"] = joined
+    metadata["notes"] = [note for note in metadata.get("notes", []) if "duplicated labels made unique" not in note]
+    metadata["notes"].append(f"{_labels(len(joined))} given to several trajectory parts: each joined into one "
+                             f"trajectory ({sum(joined.values()) - len(joined)} points fewer)")
+    if apart:
+        metadata["notes"].append(f"{_labels(len(apart))} given to two markers at once (or a jump between "
+                                 "parts) kept apart, made unique with _2, _3... suffixes")
+    return Capture(positions=positions[:, keep], labels=[capture.labels[i] for i in keep], rate=capture.rate,
+                   source=capture.source, format=capture.format, first_frame=capture.first_frame,
+                   residuals=None if residuals is None else residuals[:, keep], timestamps=capture.timestamps,
+                   events=capture.events, metadata=metadata,
+                   flags={name: mask[:, keep] for name, mask in flags.items()})
+
+
+def _labels(n: int) -> str:
+    return f"{n} label" if n == 1 else f"{n} labels"
+
+
 def one_line(text: object) -> str:
     """Collapse a (library) message to one line so errors never carry tracebacks or dumps."""
     return " ".join(str(text).split())
@@ -173,6 +249,7 @@ __all__ = [
     "read_c3d",
     "read_capture",
     "read_tsv",
+    "join_label_fragments",
     "rotate_points",
     "unique_labels",
     "up_rotation",

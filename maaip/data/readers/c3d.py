@@ -24,8 +24,9 @@ or it is exactly (0, 0, 0). Residuals are the C3D residual byte times ``|POINT:S
 standard's definition, also for float storage), in metres. Integer storage: a coordinate jumping
 by more than 32767 quanta between consecutive valid frames has wrapped around; the samples beyond
 the wrap are flagged in ``flags["int_wrap"]`` (kept, not removed: cleaning decides). Labels:
-``POINT:LABELS`` then ``LABELS2``, ``LABELS3``...; blank ones become ``point<i>``, repeats get
-``_2``, ``_3`` suffixes. Event times (EVENT group, else the header's event block) are seconds from
+``POINT:LABELS`` then ``LABELS2``, ``LABELS3``...; blank ones become ``point<i>``; points that share a label
+are joined into one where they are parts of one marker's trajectory (:func:`join_label_fragments`),
+else made unique with ``_2``, ``_3`` suffixes. Event times (EVENT group, else the header's event block) are seconds from
 the first sample of the returned capture (C3D event times count from frame 1 of the recording).
 ``first_frame`` is the header's 1-based frame number. The SUBJECTS group (names, label prefixes) is
 kept in ``metadata["subjects"]``. The world is z-up: C3D files are z-up by convention; when
@@ -57,6 +58,7 @@ from maaip.data.readers import (
     normalize_units,
     normalize_up_axis,
     one_line,
+    join_label_fragments,
     rotate_points,
     unique_labels,
     up_rotation,
@@ -677,4 +679,4 @@ def read_c3d(
             except _FallbackError as second:
                 raise CaptureError(f"{source}: cannot read C3D: py-c3d: {primary}; {second}") from None
             raw.notes.append(f"py-c3d rejected the file ({primary}); read with ezc3d")
-        return _to_capture(raw, source, up_axis, units, rate)
+        return join_label_fragments(_to_capture(raw, source, up_axis, units, rate))

@@ -24,6 +24,7 @@ from maaip.data.readers import (
     UNIT_SCALES,
     normalize_units,
     normalize_up_axis,
+    join_label_fragments,
     rotate_points,
     unique_labels,
     up_rotation,
@@ -300,5 +301,6 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
     if repeats:
         metadata["duplicate_labels"] = repeats
         notes.append(f"{len(repeats)} duplicated labels made unique with _2, _3... suffixes")
-    return Capture(positions=positions, labels=labels, rate=used_rate, source=source, format="tsv",
-                   first_frame=first_frame, timestamps=timestamps, events=events, metadata=metadata)
+    return join_label_fragments(Capture(positions=positions, labels=labels, rate=used_rate, source=source,
+                                        format="tsv", first_frame=first_frame, timestamps=timestamps,
+                                        events=events, metadata=metadata))
