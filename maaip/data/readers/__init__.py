@@ -116,6 +116,8 @@ def join_label_fragments(capture: Capture) -> Capture:
     points joined into each label, ``metadata["duplicate_labels"]`` keeps those left apart.
     """
     repeats: dict[str, list[int]] = capture.metadata.get("duplicate_labels") or {}
+    if not repeats:
+        return capture
     valid = capture.valid
     times = np.asarray(capture.timestamps, dtype=np.float64)
     joined: dict[str, int] = {}
