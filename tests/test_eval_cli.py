@@ -171,8 +171,38 @@ def test_a_dataset_given_where_a_run_goes_is_named(datasets, tmp_path) -> None:
                  ["train", "--resume", str(datasets["duo"])]):
         result = runner.invoke(app, args)
         assert result.exit_code == 2, result.output
-        assert "not a maaip checkpoint (give a run folder or its .pt file" in " ".join(result.stderr.split())
+        assert "an HDF5 file (a dataset?), not a checkpoint (give a run folder or its checkpoints/*.pt)" \
+            in " ".join(result.stderr.split())
         assert "Traceback" not in result.output
+    assert not (tmp_path / "f.onnx").exists()
+
+
+def test_a_foreign_or_truncated_checkpoint_is_named(tmp_path) -> None:
+    """A torch file maaip did not write (a model's state_dict) ended in KeyError: 'config'; a
+    checkpoint cut short read "[Errno 22] Invalid argument". Both are one line now, exit 2."""
+    import torch
+
+    from maaip.rl.checkpoint import FORMAT
+
+    torch.save(torch.nn.Linear(2, 2).state_dict(), tmp_path / "model.pt")
+    run = tmp_path / "run" / "checkpoints"
+    run.mkdir(parents=True)
+    torch.save({"format": FORMAT, "policy": torch.zeros(100_000)}, run / "last.pt")
+    whole = (run / "last.pt").read_bytes()
+    (run / "last.pt").write_bytes(whole[: len(whole) // 2])
+    cases = [(tmp_path / "model.pt", "model.pt: a torch file, but not a checkpoint that maaip train wrote"),
+             (tmp_path / "run", f"last.pt: the checkpoint is truncated or corrupt ({len(whole) // 2} bytes; "
+                                "a copy cut short?)")]
+    for path, expected in cases:
+        for args in (["export", str(path), "-o", str(tmp_path / "f.onnx")], ["train", "--resume", str(path)],
+                     ["report", "damage", str(path), "--episodes", "1", "--length", "5"]):
+            result = runner.invoke(app, args)
+            assert result.exit_code == 2, (args, result.output)
+            message = " ".join(result.stderr.split())
+            assert expected in message and "Traceback" not in result.output, (args, message)
+    torch.save({"format": FORMAT}, run / "iter_000040.pt")
+    result = runner.invoke(app, ["export", str(tmp_path / "run"), "-o", str(tmp_path / "f.onnx")])
+    assert f"its newest snapshot {run / 'iter_000040.pt'} may still load" in " ".join(result.stderr.split())
     assert not (tmp_path / "f.onnx").exists()
 
 

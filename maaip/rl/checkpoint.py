@@ -72,13 +72,35 @@ def find_checkpoint(path: Path | str) -> Path:
     return path
 
 
+FORMAT = "maaip-train-checkpoint"
+
+
 def load_checkpoint(path: Path | str, map_location: str = "cpu") -> dict[str, Any]:
+    """The state dict that :func:`save_checkpoint` wrote; CheckpointError names what else the file is."""
     path = find_checkpoint(path)
     try:
-        return torch.load(path, map_location=map_location, weights_only=False)
+        state = torch.load(path, map_location=map_location, weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise CheckpointError(f"{path}: not a maaip checkpoint (give a run folder or its .pt file; "
-                              f"{' '.join(str(exc).split())})") from None
+        raise CheckpointError(f"{path}: {_unreadable(path, exc)}") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: a torch file, but not a checkpoint that maaip train wrote "
+                              "(give a run folder or its checkpoints/*.pt)")
+    return state
+
+
+def _unreadable(path: Path, exc: Exception) -> str:
+    """Why torch could not load ``path``, in the user's terms (torch's own words are about zip
+    records and pickle opcodes)."""
+    with open(path, "rb") as handle:
+        head = handle.read(8)
+    size = path.stat().st_size
+    if head.startswith(b"PK\x03\x04"):  # torch's zip container, cut short or damaged
+        snapshots = sorted(path.parent.glob("iter_*.pt"))
+        fallback = f"; its newest snapshot {snapshots[-1]} may still load" if snapshots else ""
+        return f"the checkpoint is truncated or corrupt ({size} bytes; a copy cut short?){fallback}"
+    if head.startswith(b"\x89HDF"):
+        return "an HDF5 file (a dataset?), not a checkpoint (give a run folder or its checkpoints/*.pt)"
+    return f"not a maaip checkpoint (give a run folder or its checkpoints/*.pt; torch: {' '.join(str(exc).split())})"
 
 
 def rank_state_path(run_dir: Path | str, rank: int) -> Path:

@@ -31,6 +31,7 @@ import torch
 
 from maaip.errors import MaaipError
 from maaip.rl import distributed as dist_utils
+from maaip.rl.checkpoint import FORMAT as CHECKPOINT_FORMAT
 from maaip.rl.checkpoint import rank_state_path, read_rank_state, save_checkpoint, write_rank_state
 from maaip.rl.config import TrainConfig, from_dict, save_toml, to_dict
 from maaip.rl.demos import FULL_SIZE, SELF_SIZE, Demonstrations
@@ -453,7 +454,7 @@ class Trainer:
     def state_dict(self) -> dict:
         """The full state: what all ranks share, and this rank's :meth:`rank_state` (rank 0's in last.pt)."""
         return {
-            "format": "maaip-train-checkpoint", "version": 1,
+            "format": CHECKPOINT_FORMAT, "version": 1,
             "config": to_dict(self.config), "iteration": self.iteration, "agent_steps": self.agent_steps,
             "world_size": self.dist.world_size, "sources": self.demos.sources,
             "sizes": {"obs": FULL_SIZE, "self": SELF_SIZE, "action": ACTION_SIZE, "fighters": N_FIGHTERS,
@@ -466,7 +467,7 @@ class Trainer:
         }
 
     def _load_state(self, state: dict) -> None:
-        if state.get("format") != "maaip-train-checkpoint":
+        if state.get("format") != CHECKPOINT_FORMAT:
             raise TrainError("not a maaip training checkpoint")
         self.policy.load_state_dict(state["policy"])
         self.value.load_state_dict(state["value"])
