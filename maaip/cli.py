@@ -200,6 +200,8 @@ def ingest(
         typer.echo(json.dumps(result.to_dict()))
     else:
         for summary in result.takes:
+            for note in summary.notes:  # what the file itself says or lacks (a header's frame count...)
+                say("note", f"{summary.name} ({summary.source}): {note}")
             if not summary.clips:
                 say("note", f"{summary.name} ({summary.source}) kept no clip of its {summary.frames_in} frames; "
                             "retarget has nothing to fit in it")

@@ -19,7 +19,7 @@ from test_cleaning import fighters  # the synthetic two-fighter generator of the
 
 runner = CliRunner()
 TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed",
-             "unmapped"}
+             "unmapped", "notes"}
 
 
 def _synthetic_c3d(path: Path, seconds: float = 4.0, burst: bool = True) -> np.ndarray:
@@ -170,6 +170,26 @@ def test_a_capture_too_short_for_a_clip_is_named(shared_data: Path, tmp_path: Pa
     result = runner.invoke(app, ["ingest", str(small), "-o", str(tmp_path / "t.h5")])
     assert result.exit_code == 0, result.output
     assert "qtm_small_3markers" in result.stderr and "kept no clip of its 3 frames" in result.stderr
+
+
+@pytest.mark.shared
+def test_what_a_reader_notices_in_a_file_reaches_the_user(shared_data: Path, tmp_path: Path) -> None:
+    """A header that overstates the frames, a C3D cut short, labels joined: the readers noted
+    them, and ingest dropped the notes (nothing on the terminal, nothing in --json)."""
+    files = [shared_data / "tsv" / "qtm_animation_markerset_44.tsv", shared_data / "c3d" / "other" / "Optotrak.c3d",
+             shared_data / "c3d" / "qualisys" / "duplicate_labels.c3d"]
+    result = runner.invoke(app, ["ingest", *map(str, files), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    stderr = " ".join(result.stderr.split())
+    assert "note: qtm_animation_markerset_44 (" in stderr
+    assert "qtm_animation_markerset_44.tsv): NO_OF_FRAMES says 15756, the file has 50 data rows" in stderr
+    assert "Optotrak.c3d): file holds 29 of 1149 declared frames" in stderr
+    assert "duplicate_labels.c3d): 12 labels given to several trajectory parts: each joined" in stderr
+    result = runner.invoke(app, ["ingest", str(files[1]), "-o", str(tmp_path / "t.h5"), "--json"])
+    (take,) = json.loads(result.stdout)["takes"]
+    assert take["notes"] == ["file holds 29 of 1149 declared frames"]
+    (written,) = read_takes(tmp_path / "t.h5")
+    assert written.report["notes"] == ["file holds 29 of 1149 declared frames"]
 
 
 @pytest.mark.shared

@@ -79,6 +79,7 @@ class TakeSummary:
     clips: int
     removed: dict[str, int]
     unmapped: list[str]  # actors whose labels match no marker set (retarget cannot place them)
+    notes: list[str] = field(default_factory=list)  # what the readers and the take assembly noticed
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -135,7 +136,8 @@ def _marker_actors(path: Path, spec: TakeSpec, markerset: MarkerSet | None, conf
     capture = _read(path, spec, config)
     # Residuals are not used downstream: not copying them keeps the peak memory down.
     split = split_actors(capture, markerset, [(a.name, a.prefix) for a in spec.actors] or None, residuals=False)
-    return split, capture.timestamps, capture.rate, capture.format, capture.n_frames
+    notes = list(capture.metadata.get("notes", []))
+    return split, capture.timestamps, capture.rate, capture.format, capture.n_frames, notes
 
 
 def _joint_actors(files: list[Path], spec: TakeSpec, config: IngestConfig):
@@ -163,7 +165,10 @@ def _joint_actors(files: list[Path], spec: TakeSpec, config: IngestConfig):
                             positions=c.positions[:n].copy()))
         orientations.append(c.orientations[:n] if c.orientations is not None else None)
         parents.append(c.parents)
-    notes = [f"cut to the shortest file: {n} frames"] if any(c.n_frames != n for c in captures) else []
+    notes = [f"{Path(c.source).name}: {note}" if len(captures) > 1 else note
+             for c in captures for note in c.metadata.get("notes", [])]
+    if any(c.n_frames != n for c in captures):
+        notes.append(f"cut to the shortest file: {n} frames")
     return actors, orientations, parents, captures[0].timestamps[:n], rate, n, notes
 
 
@@ -183,9 +188,8 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
         actors, orientations, parents, timestamps, rate, frames_in, notes = _joint_actors(files, spec, config)
         fmt, kind, ms_name = "bvh", "joints", "joints"
         cleaning_cfg = replace(config.cleaning, detect=False, key_markers=None)
-        report["notes"] = notes
     elif len(files) == 1:
-        split, timestamps, rate, fmt, frames_in = _marker_actors(files[0], spec, markerset, config)
+        split, timestamps, rate, fmt, frames_in, notes = _marker_actors(files[0], spec, markerset, config)
         actors, orientations, parents = split.actors, [None] * len(split.actors), [None] * len(split.actors)
         kind = "markers"
         ms_name = ",".join(dict.fromkeys(a.markerset_name for a in actors))
@@ -193,6 +197,7 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
         report["split"] = split.report()
     else:
         raise IngestError(f"{source}: only BVH files can be grouped into one take (one file per marker take)")
+    report["notes"] = notes
 
     crop = _crop(np.asarray(timestamps), spec.time_range, source)
     timestamps = np.asarray(timestamps)[crop]
@@ -231,7 +236,8 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
     summary = TakeSummary(name=spec.name, source=source, format=fmt, actors=list(actor_takes), rate_in=float(rate),
                           rate_out=float(config.rate_out), frames_in=int(frames_in), frames_out=int(frames_out),
                           clips=len(cleaning.clips), removed=removed,
-                          unmapped=[n for n, a in actor_takes.items() if kind == "markers" and a.markerset == GENERIC])
+                          unmapped=[n for n, a in actor_takes.items() if kind == "markers" and a.markerset == GENERIC],
+                          notes=list(notes))
     return IngestedTake(take, summary, cleaning)
 
 
