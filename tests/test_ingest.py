@@ -193,6 +193,28 @@ def test_what_a_reader_notices_in_a_file_reaches_the_user(shared_data: Path, tmp
 
 
 @pytest.mark.shared
+def test_a_marker_set_the_user_forces_may_place_a_few_of_many_labels(shared_data: Path, tmp_path: Path) -> None:
+    """Vicon's shoulder study labels 43 markers on Daphnee; a set of the user's that places 9 of
+    them was refused ("no group of labels matches"), since detection wants half the labels in
+    the set. Forced, the set takes its 9 and ingest names the 34 it leaves out."""
+    markers = [("ASISr", "pelvis"), ("ASISl", "pelvis"), ("PSISr", "pelvis"), ("PSISl", "pelvis"),
+               ("STER", "torso"), ("T1", "torso"), ("T10", "torso"), ("EPICl", "right_lower_arm"),
+               ("WRIST", "right_hand")]
+    toml = 'name = "shoulder_study"\n' + "".join(
+        f'[[marker]]\nname = "{name}"\nbody = "{body}"\noffset = [0.0, 0.0, 0.0]\n' for name, body in markers)
+    (tmp_path / "shoulder.toml").write_text(toml)
+    result = runner.invoke(app, ["ingest", str(shared_data / "c3d" / "vicon" / "Vicon.c3d"), "--markerset",
+                                 str(tmp_path / "shoulder.toml"), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    assert ("34 labels of Daphnee are not in marker set shoulder_study and are left out (Daphnee:STERr,"
+            in " ".join(result.stderr.split()))
+    (take,) = read_takes(tmp_path / "t.h5")
+    actor = take.actors["Daphnee"]
+    assert actor.markerset == "shoulder_study" and actor.labels == [name for name, _ in markers]
+    assert take.report["split"]["objects"] == ["boite"]
+
+
+@pytest.mark.shared
 def test_bvh_pair_from_a_manifest_is_one_two_actor_take(shared_data: Path, tmp_path: Path) -> None:
     pair = shared_data / "bvh" / "cmu_pair_18_01_19_01"
     for name in ("18_01.bvh", "19_01.bvh"):

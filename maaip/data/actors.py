@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maaip.data.capture import Capture
-from maaip.data.markersets import MarkerSet, builtin_markersets, detect_markerset, split_label
+from maaip.data.markersets import MIN_PRECISION, MarkerSet, builtin_markersets, detect_markerset, split_label
 from maaip.errors import MaaipError
 
 #: Marker set name of an actor whose labels match no known marker set.
@@ -238,7 +238,7 @@ def split_actors(
     detected: dict[str, MarkerSet | None] = {}
     for prefix, cols in groups.items():
         stripped = [_marker_name(capture.labels[c], prefix) for c in cols]
-        match = detect_markerset(stripped, candidates)
+        match = detect_markerset(stripped, candidates, min_precision=0.0 if markerset is not None else MIN_PRECISION)
         detected[prefix] = match.markerset if match is not None else None
 
     chosen: list[Actor] = []

@@ -195,6 +195,12 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
         ms_name = ",".join(dict.fromkeys(a.markerset_name for a in actors))
         cleaning_cfg = config.cleaning
         report["split"] = split.report()
+        for actor in actors:
+            if actor.markerset is not None and actor.extras:  # the user may have expected them used
+                shown = ", ".join(actor.extras[:4]) + (", ..." if len(actor.extras) > 4 else "")
+                many = len(actor.extras) > 1
+                notes.append(f"{len(actor.extras)} label{'s' if many else ''} of {actor.name} {'are' if many else 'is'} "
+                             f"not in marker set {actor.markerset.name} and {'are' if many else 'is'} left out ({shown})")
     else:
         raise IngestError(f"{source}: only BVH files can be grouped into one take (one file per marker take)")
     report["notes"] = notes

@@ -213,18 +213,21 @@ def match_markerset(labels: list[str], markerset: MarkerSet) -> MarkerSetMatch:
     return MarkerSetMatch(markerset, matched, extras, missing_required, missing_optional, score)
 
 
-def detect_markerset(labels: list[str], candidates: dict[str, MarkerSet] | None = None) -> MarkerSetMatch | None:
+def detect_markerset(labels: list[str], candidates: dict[str, MarkerSet] | None = None,
+                     min_precision: float = MIN_PRECISION) -> MarkerSetMatch | None:
     """The best-scoring candidate set for ``labels`` (built-ins by default), or None if none fits.
 
     Empty labels (C3D padding) are ignored. A candidate fits when at least ``MIN_MATCHED`` labels
-    match, ``coverage >= MIN_COVERAGE`` and ``precision >= MIN_PRECISION`` (module docstring).
+    match, ``coverage >= MIN_COVERAGE`` and ``precision >= min_precision`` (module docstring). A
+    set the user forced is matched with ``min_precision=0``: it may place a few of many labels
+    (the others are then extras), where detection must not take a prop's labels for an actor's.
     """
     labels = [lab for lab in labels if lab.strip()]
     best: MarkerSetMatch | None = None
     for ms in (candidates if candidates is not None else builtin_markersets()).values():
         m = match_markerset(labels, ms)
         precision = len(m.matched) / len(labels) if labels else 0.0
-        if len(m.matched) < min(MIN_MATCHED, len(ms.markers)) or m.coverage < MIN_COVERAGE or precision < MIN_PRECISION:
+        if len(m.matched) < min(MIN_MATCHED, len(ms.markers)) or m.coverage < MIN_COVERAGE or precision < min_precision:
             continue
         if best is None or m.score > best.score:
             best = m
