@@ -231,3 +231,25 @@ def test_rigidity_alone_blames_the_marker_that_left_its_segment() -> None:
     assert ca.reasons["rigidity"][200:260, k].all() and ca.reasons["rigidity"][400:450, w].all()
     blamed = {ca.labels[i] for i in np.flatnonzero(ca.reasons["rigidity"].any(axis=0))}
     assert blamed == {"WaistLFront", "RWristOut"}
+
+
+def test_a_reference_pose_in_front_of_a_joint_motion_is_found() -> None:
+    """A T-pose held for one or two frames, then a jump into a smooth motion, is found; a motion
+    that starts with a fast punch (0.3 m a frame at 30 Hz, over several frames) is not."""
+    from maaip.data.cleaning import leading_reference_frames
+
+    t = np.arange(60)[:, None] / 30.0
+    motion = np.zeros((60, 3, 3))
+    motion[:, 0] = np.c_[0.3 * t, 0 * t, 0.9 + 0 * t]                       # root walks
+    motion[:, 1] = motion[:, 0] + np.c_[0.2 + 0.1 * np.sin(3 * t), 0.2 + 0 * t, 0.3 + 0 * t]  # a guard
+    motion[:, 2] = motion[:, 0] + [0.0, -0.2, -0.5]
+    t_pose = motion[:1].copy()
+    t_pose[0, 1] = t_pose[0, 0] + [0.0, 0.8, 0.5]                            # the arm out sideways
+    assert leading_reference_frames([motion]) == (0, 0.0)
+    frames, jump = leading_reference_frames([np.concatenate([t_pose, motion])])
+    assert frames == 1 and jump == pytest.approx(np.linalg.norm([0.2, -0.6, -0.2]), abs=0.01)
+    assert leading_reference_frames([np.concatenate([t_pose, t_pose, motion])])[0] == 2
+    assert leading_reference_frames([motion, np.concatenate([t_pose, motion])[:60]])[0] == 1  # a take's files
+    punch = motion.copy()
+    punch[:4, 1, 0] += np.array([0.9, 0.6, 0.3, 0.0])                         # glove retracting 0.3 m/frame
+    assert leading_reference_frames([punch])[0] == 0

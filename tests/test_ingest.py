@@ -237,6 +237,30 @@ def test_bvh_pair_from_a_manifest_is_one_two_actor_take(shared_data: Path, tmp_p
     assert [c.n_frames for c in take.actors["B"].clips] == [c.n_frames for c in a.clips]
 
 
+@pytest.mark.shared
+def test_a_converters_t_pose_in_front_of_a_bvh_motion_is_left_out(shared_data: Path, tmp_path: Path) -> None:
+    """The cgspeed conversions of CMU 18_01 / 19_01 start with a T-pose (a hand 1.1 m from where
+    the motion's first frame holds it). It went into the clip, and the anti-alias filter smeared
+    it over the first output frames (the fit's worst error there, 53 mm, was twice the rest's).
+    The other conversion of 18_01 (cmu_18_01.bvh, no T-pose) loses nothing."""
+    pair = shared_data / "bvh" / "cmu_pair_18_01_19_01"
+    (tmp_path / "captures.toml").write_text(
+        f'version = 1\n[[take]]\nname = "handshake"\nfiles = ["{pair / "18_01.bvh"}", "{pair / "19_01.bvh"}"]\n'
+        'actors = ["A", "B"]\nrate = 30.0\n')
+    result = runner.invoke(app, ["ingest", str(tmp_path / "captures.toml"), str(shared_data / "bvh" / "cmu_18_01.bvh"),
+                                 "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    assert ("frame 1 of the motion is a reference pose (a joint jumps 1.12 m out of it in one frame"
+            in " ".join(result.stderr.split()))
+    takes = {take.name: take for take in read_takes(tmp_path / "t.h5")}
+    handshake, other = takes["handshake"], takes["cmu_18_01"]
+    assert handshake.report["removed"]["reference_pose"] == 1 and "reference_pose" not in other.report["removed"]
+    clip = handshake.actors["A"].clips[0]
+    assert clip.n_frames == 303 and clip.t0 == pytest.approx(1 / 30)
+    # The same motion as the other conversion, frame for frame (it lacks the T-pose).
+    np.testing.assert_allclose(clip.positions[:, 0], other.actors["actor"].clips[0].positions[:, 0], atol=2e-3)
+
+
 def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:
     _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
     (tmp_path / "captures.toml").write_text(

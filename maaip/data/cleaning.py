@@ -46,6 +46,9 @@ occlusion. Key markers fail (``contact_rule``):
   fitted; a glove with one marker left still can);
 * ``"marker"``: as soon as one key marker has no data.
 
+Joint takes (BVH) are not screened by these detectors, but a converter's reference pose is dropped
+(:func:`leading_reference_frames`): MotionBuilder-style conversions put a T-pose in front of the motion.
+
 The remaining runs of frames are clips; clips shorter than ``min_clip_s`` are dropped
 (``short_clip``). Samples still missing in kept frames stay NaN (no data) in the output.
 
@@ -501,6 +504,43 @@ def fill_rigid(positions: np.ndarray, segments: dict[str, list[int]], valid: np.
 
 
 # ---------------------------------------------------------------------------- the stage
+
+#: A leading pose is a reference pose when some joint leaves it by more than this (m, relative to
+#: the root) in one frame...
+REFERENCE_JUMP_M = 0.25
+#: ...and by this many times the next frame's step and the clip's median step.
+REFERENCE_JUMP_RATIO = 10.0
+#: Reference poses are looked for among this many leading frames only.
+MAX_REFERENCE_FRAMES = 5
+
+
+def leading_reference_frames(positions: list[np.ndarray], root: int = 0) -> tuple[int, float]:
+    """How many leading frames of joint trajectories are a reference pose, and the jump out of it (m).
+
+    ``positions``: one (T, J, 3) array per file of a take (one timeline). With the step
+    ``s_k = max_j |r_j(k+1) - r_j(k)|`` of the root-relative joints ``r_j = p_j - p_root``, frames
+    ``0..k`` are a reference pose when ``s_k > REFERENCE_JUMP_M``, ``s_k > REFERENCE_JUMP_RATIO``
+    times both ``s_k+1`` and the median step, and the frames before ``k`` hold still (each step
+    below the median): a T-pose held, then a jump into the motion that goes on smoothly. A fast
+    punch moves a glove 0.3 m a frame at 30 Hz too, but over several frames, not one.
+    """
+    frames, jump = 0, 0.0
+    for p in positions:
+        rel = p - p[:, root : root + 1]
+        steps = np.nanmax(np.linalg.norm(np.diff(rel, axis=0), axis=-1), axis=1) if len(p) > 2 else np.zeros(0)
+        if len(steps) < 3:
+            continue
+        median = float(np.nanmedian(steps))
+        for k in range(min(MAX_REFERENCE_FRAMES, len(steps) - 1)):
+            big = steps[k] > max(REFERENCE_JUMP_M, REFERENCE_JUMP_RATIO * max(steps[k + 1], median))
+            if big:
+                if k + 1 > frames:
+                    frames, jump = k + 1, float(steps[k])
+                break
+            if steps[k] > median:
+                break
+    return frames, jump
+
 
 def _key_mask(actor: Actor, config: CleaningConfig) -> np.ndarray:
     if config.key_markers is not None:

@@ -36,7 +36,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from maaip.data.actors import GENERIC, Actor, split_actors
-from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take
+from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take, leading_reference_frames
 from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
@@ -206,6 +206,14 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
     report["notes"] = notes
 
     crop = _crop(np.asarray(timestamps), spec.time_range, source)
+    reference = 0
+    if kind == "joints":
+        reference, jump = leading_reference_frames([a.positions[crop] for a in actors])
+        if reference:
+            crop = slice(crop.start + reference, crop.stop)
+            first = f"frame {crop.start}" if reference == 1 else f"frames {crop.start - reference + 1}-{crop.start}"
+            notes.append(f"{first} of the motion {'is a' if reference == 1 else 'are a'} reference pose (a "
+                         f"joint jumps {jump:.2f} m out of it in one frame, as after a converter's T-pose): left out")
     timestamps = np.asarray(timestamps)[crop]
     if crop != slice(0, frames_in):
         for a in actors:
@@ -227,9 +235,11 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
                                         else a.markerset_name, clips=clips, parents=par)
 
     removed = dict(cleaning.frames_removed)
-    outside = frames_in - len(timestamps)
+    outside = frames_in - len(timestamps) - reference
     if outside:
         removed["time_range"] = int(outside)
+    if reference:
+        removed["reference_pose"] = int(reference)
     frames_out = sum(c.n_frames for c in next(iter(actor_takes.values())).clips) if actor_takes else 0
     report.update(cleaning.report())
     report["removed"] = removed
