@@ -57,100 +57,7 @@ def counted(n: int, noun: str) -> str:
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
-@app.command()
-def simulate(
-    envs: Annotated[int, typer.Option(help="Number of scenes stepped together.")] = 16,
-    seconds: Annotated[float, typer.Option(help="Simulated seconds per scene.")] = 5.0,
-    actions: Annotated[str, typer.Option(help="random or zero.")] = "random",
-    action_scale: Annotated[float, typer.Option(help="Std of random actions, as a share of each joint's bound.", min=0.0)] = 0.3,
-    spacing: Annotated[float, typer.Option(help="Distance between the fighters at start (m).")] = 1.5,
-    seed: Annotated[int, typer.Option(help="Random seed.", min=0)] = 0,
-    threads: Annotated[int, typer.Option(help="Physics threads (0: all cores).", min=0)] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-) -> None:
-    """Run a bout with random (or zero) actions and report speed, falls, blow-ups and damage."""
-    from maaip.sim.bout import run_bout
-
-    try:
-        summary = run_bout(envs, seconds, actions, action_scale, seed, spacing, threads)
-    except (MaaipError, ValueError) as exc:
-        fail(str(exc))
-    if as_json:
-        typer.echo(json.dumps(summary.to_dict()))
-        return
-    table = Table(title=f"bout: {summary.envs} scenes x {summary.seconds:.1f} s ({actions} actions)")
-    table.add_column("")
-    table.add_column("fighter 0", justify="right")
-    table.add_column("fighter 1", justify="right")
-    table.add_row("falls", *map(str, summary.falls[:2]))
-    table.add_row("damage received (N)", *(f"{v:.1f}" for v in summary.damage_received[:2]))
-    table.add_row("damage dealt (N)", *(f"{v:.1f}" for v in summary.damage_dealt[:2]))
-    console.print(table)
-    console.print(
-        f"{summary.steps_per_s:,.0f} scene policy steps/s ({summary.physics_steps_per_s:,.0f} physics steps/s), "
-        f"{summary.episodes} episodes ended, {summary.blowups} blow-ups"
-    )
-
-
-@app.command()
-def inspect(
-    file: Annotated[str, typer.Argument(help="A takes.h5, ds.h5 or duo.h5 written by maaip.")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-) -> None:
-    """Describe and validate a maaip file: kind, schema, observation spec, clips, fit errors."""
-    from maaip.data.inspect import inspect_file
-
-    try:
-        summary = inspect_file(file)
-    except MaaipError as exc:
-        fail(str(exc))
-    if as_json:
-        typer.echo(json.dumps(summary))
-        return
-    table = Table(title=f"{summary['file']} ({summary['kind']})", show_header=False)
-    listed = []
-    for key, value in summary.items():
-        if key not in ("file", "kind"):
-            value = readable_figures(value)
-            records = records_table(key, value)
-            if records is not None:  # a table of its own below, at the full width
-                listed.append(records)
-                table.add_row(key, f"{len(value)} (below)")
-            else:
-                table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
-    console.print(table)
-    for records in listed:
-        console.print(records)
-
-
-def records_table(title: str, value: Any) -> Table | None:
-    """A list of records that share their keys (a takes file's takes) as a table, a row each; else None."""
-    if not (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
-        return None
-    keys = list(value[0])
-    if any(list(v) != keys for v in value):
-        return None
-    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
-    for key in keys:
-        numeric = all(isinstance(v[key], (int, float)) for v in value)
-        table.add_column(key, justify="right" if numeric else "left", overflow="fold")
-    for record in value:
-        table.add_row(*(", ".join(map(str, v)) if isinstance(v, list) else str(v) for v in record.values()))
-    return table
-
-
-def readable_figures(value: Any) -> Any:
-    """``value`` with every float cut to four significant digits, for the table (``--json`` keeps them all)."""
-    if isinstance(value, float):
-        return float(f"{value:.4g}")
-    if isinstance(value, dict):
-        return {k: readable_figures(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [readable_figures(v) for v in value]
-    return value
-
-
-@app.command()
+@app.command(rich_help_panel="Pipeline")
 def ingest(
     paths: Annotated[list[str], typer.Argument(help="Capture files or folders (.c3d, .tsv, .bvh; captures.toml).")],
     output: Annotated[str, typer.Option("-o", "--output", help="takes.h5 to write.")] = "takes.h5",
@@ -227,7 +134,7 @@ def ingest(
         raise typer.Exit(2)
 
 
-@app.command()
+@app.command(rich_help_panel="Pipeline")
 def retarget(
     takes: Annotated[str, typer.Argument(help="takes.h5 written by maaip ingest.")],
     single: Annotated[str, typer.Option("--single", help="Single-actor dataset to write.")] = "ds.h5",
@@ -301,40 +208,7 @@ def retarget(
         raise typer.Exit(2)
 
 
-@app.command()
-def synth(
-    output: Annotated[str, typer.Option("-o", "--output", help="Folder for the .c3d files and their truth.")],
-    seconds: Annotated[float, typer.Option(help="Length of the two-fighter sparring take (s, >= 6).")] = 20.0,
-    shadow_seconds: Annotated[float, typer.Option(help="Length of the shadow-boxing take (s, >= 4).")] = 10.0,
-    seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).", min=0)] = 0,
-    force: Annotated[bool, typer.Option("--force", help="Replace spar.c3d, shadow.c3d and their truth "
-                                                        "if the folder has them.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-) -> None:
-    """Write synthetic Qualisys captures (sparring + shadow boxing, 200 Hz C3D) with ground truth."""
-    from maaip.data.synth import synthesize
-
-    try:
-        takes = synthesize(output, seconds, shadow_seconds, seed, overwrite=force)
-    except MaaipError as exc:
-        fail(str(exc))
-    if as_json:
-        typer.echo(json.dumps({"takes": takes}))
-        return
-    table = Table(title=f"synthetic captures (seed {seed})")
-    for column in ("take", "actors x markers", "frames", "corrupted samples", "landed punches"):
-        table.add_column(column)
-    for take in takes:
-        corrupted = "\n".join(f"{k} {v}" for k, v in take["corrupted"].items() if v) or "none"
-        table.add_row(take["name"], f"{take['actors']} x {take['markers'] // take['actors']}",
-                      f"{take['frames']} @ {take['rate']:g} Hz", corrupted,
-                      f"{take['punches_landed']} of {take['punches']}")
-    console.print(table)
-    for take in takes:
-        console.print(f"wrote {take['c3d']} and {take['truth']} ({take['bytes'] / 1e6:.1f} MB)", highlight=False)
-
-
-@app.command()
+@app.command(rich_help_panel="Pipeline")
 def train(
     single: Annotated[Optional[str], typer.Option(help="Single-actor dataset ds.h5 (motion prior).")] = None,
     interaction: Annotated[Optional[str], typer.Option(help="Interaction dataset duo.h5 (both fighters).")] = None,
@@ -370,7 +244,7 @@ def train(
                   soft_wrap=True)
 
 
-@app.command()
+@app.command(rich_help_panel="Results")
 def render(
     source: Annotated[str, typer.Argument(help="A ds.h5 / duo.h5 dataset, or a trained RUN folder (a seeded bout of its policy).")],
     output: Annotated[str, typer.Option("-o", "--output", help="bout.mp4, or a folder (no suffix) for PNG frames.")],
@@ -393,7 +267,7 @@ def render(
                   f"{counted(summary.fighters, 'fighter')}", highlight=False)
 
 
-@app.command("export-bvh")
+@app.command("export-bvh", rich_help_panel="Results")
 def export_bvh(
     dataset: Annotated[str, typer.Argument(help="A ds.h5 or duo.h5 dataset.")],
     output: Annotated[str, typer.Option("-o", "--output", help="The .bvh file to write.")],
@@ -412,7 +286,7 @@ def export_bvh(
 
 
 report_app = typer.Typer(help="Reports on trained runs: damage, heading, imitation, curves.", no_args_is_help=True)
-app.add_typer(report_app, name="report")
+app.add_typer(report_app, name="report", rich_help_panel="Results")
 
 
 @report_app.command("curves")
@@ -616,7 +490,7 @@ def report_heading(
               separation=separation)
 
 
-@app.command()
+@app.command(rich_help_panel="Results")
 def export(
     run: Annotated[str, typer.Argument(help="A trained run folder.")],
     output: Annotated[str, typer.Option("-o", "--output", help="The .onnx file to write.")] = "fighter.onnx",
@@ -629,6 +503,132 @@ def export(
     except MaaipError as exc:
         fail(str(exc))
     console.print(f"wrote {exported.path}: {exported.signature()}", highlight=False, soft_wrap=True)
+
+
+@app.command(rich_help_panel="Tools")
+def synth(
+    output: Annotated[str, typer.Option("-o", "--output", help="Folder for the .c3d files and their truth.")],
+    seconds: Annotated[float, typer.Option(help="Length of the two-fighter sparring take (s, >= 6).")] = 20.0,
+    shadow_seconds: Annotated[float, typer.Option(help="Length of the shadow-boxing take (s, >= 4).")] = 10.0,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same files).", min=0)] = 0,
+    force: Annotated[bool, typer.Option("--force", help="Replace spar.c3d, shadow.c3d and their truth "
+                                                        "if the folder has them.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Write synthetic Qualisys captures (sparring + shadow boxing, 200 Hz C3D) with ground truth."""
+    from maaip.data.synth import synthesize
+
+    try:
+        takes = synthesize(output, seconds, shadow_seconds, seed, overwrite=force)
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps({"takes": takes}))
+        return
+    table = Table(title=f"synthetic captures (seed {seed})")
+    for column in ("take", "actors x markers", "frames", "corrupted samples", "landed punches"):
+        table.add_column(column)
+    for take in takes:
+        corrupted = "\n".join(f"{k} {v}" for k, v in take["corrupted"].items() if v) or "none"
+        table.add_row(take["name"], f"{take['actors']} x {take['markers'] // take['actors']}",
+                      f"{take['frames']} @ {take['rate']:g} Hz", corrupted,
+                      f"{take['punches_landed']} of {take['punches']}")
+    console.print(table)
+    for take in takes:
+        console.print(f"wrote {take['c3d']} and {take['truth']} ({take['bytes'] / 1e6:.1f} MB)", highlight=False)
+
+
+@app.command(rich_help_panel="Tools")
+def simulate(
+    envs: Annotated[int, typer.Option(help="Number of scenes stepped together.")] = 16,
+    seconds: Annotated[float, typer.Option(help="Simulated seconds per scene.")] = 5.0,
+    actions: Annotated[str, typer.Option(help="random or zero.")] = "random",
+    action_scale: Annotated[float, typer.Option(help="Std of random actions, as a share of each joint's bound.", min=0.0)] = 0.3,
+    spacing: Annotated[float, typer.Option(help="Distance between the fighters at start (m).")] = 1.5,
+    seed: Annotated[int, typer.Option(help="Random seed.", min=0)] = 0,
+    threads: Annotated[int, typer.Option(help="Physics threads (0: all cores).", min=0)] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Run a bout with random (or zero) actions and report speed, falls, blow-ups and damage."""
+    from maaip.sim.bout import run_bout
+
+    try:
+        summary = run_bout(envs, seconds, actions, action_scale, seed, spacing, threads)
+    except (MaaipError, ValueError) as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary.to_dict()))
+        return
+    table = Table(title=f"bout: {summary.envs} scenes x {summary.seconds:.1f} s ({actions} actions)")
+    table.add_column("")
+    table.add_column("fighter 0", justify="right")
+    table.add_column("fighter 1", justify="right")
+    table.add_row("falls", *map(str, summary.falls[:2]))
+    table.add_row("damage received (N)", *(f"{v:.1f}" for v in summary.damage_received[:2]))
+    table.add_row("damage dealt (N)", *(f"{v:.1f}" for v in summary.damage_dealt[:2]))
+    console.print(table)
+    console.print(
+        f"{summary.steps_per_s:,.0f} scene policy steps/s ({summary.physics_steps_per_s:,.0f} physics steps/s), "
+        f"{summary.episodes} episodes ended, {summary.blowups} blow-ups"
+    )
+
+
+@app.command(rich_help_panel="Tools")
+def inspect(
+    file: Annotated[str, typer.Argument(help="A takes.h5, ds.h5 or duo.h5 written by maaip.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Describe and validate a maaip file: kind, schema, observation spec, clips, fit errors."""
+    from maaip.data.inspect import inspect_file
+
+    try:
+        summary = inspect_file(file)
+    except MaaipError as exc:
+        fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    table = Table(title=f"{summary['file']} ({summary['kind']})", show_header=False)
+    listed = []
+    for key, value in summary.items():
+        if key not in ("file", "kind"):
+            value = readable_figures(value)
+            records = records_table(key, value)
+            if records is not None:  # a table of its own below, at the full width
+                listed.append(records)
+                table.add_row(key, f"{len(value)} (below)")
+            else:
+                table.add_row(key, json.dumps(value) if isinstance(value, (dict, list)) else str(value))
+    console.print(table)
+    for records in listed:
+        console.print(records)
+
+
+def records_table(title: str, value: Any) -> Table | None:
+    """A list of records that share their keys (a takes file's takes) as a table, a row each; else None."""
+    if not (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
+        return None
+    keys = list(value[0])
+    if any(list(v) != keys for v in value):
+        return None
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    for key in keys:
+        numeric = all(isinstance(v[key], (int, float)) for v in value)
+        table.add_column(key, justify="right" if numeric else "left", overflow="fold")
+    for record in value:
+        table.add_row(*(", ".join(map(str, v)) if isinstance(v, list) else str(v) for v in record.values()))
+    return table
+
+
+def readable_figures(value: Any) -> Any:
+    """``value`` with every float cut to four significant digits, for the table (``--json`` keeps them all)."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, dict):
+        return {k: readable_figures(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [readable_figures(v) for v in value]
+    return value
 
 
 def main() -> None:
