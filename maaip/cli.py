@@ -87,7 +87,7 @@ def ingest(
             progress.advance(task)
             if error is not None:
                 say("error", error["error"])
-            elif not as_json:
+            elif summary is not None and not as_json:  # (neither: a file skipped, said below)
                 table = Table(title=f"{summary.name} ({summary.format}, {summary.source})")
                 for column in ("actors", "frames in", "frames out", "clips", "removed (frames)"):
                     table.add_column(column)
@@ -106,6 +106,8 @@ def ingest(
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
     else:
+        for skipped in result.skipped:
+            say("note", f"{skipped['why']}: skipped")
         for summary in result.takes:
             for note in summary.notes:  # what the file itself says or lacks (a header's frame count...)
                 say("note", f"{summary.name} ({summary.source}): {note}")
@@ -128,6 +130,8 @@ def ingest(
                         "(retarget maps them through a joint map)")
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
+    if result.output is None and not result.errors:  # every file met was skipped
+        fail(f"{', '.join(paths)}: no file there holds marker or joint trajectories; nothing written")
     if result.errors:
         if result.output is None and not as_json:
             say("error", "no input could be read; nothing written")

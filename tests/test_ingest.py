@@ -38,7 +38,7 @@ def test_cli_json_on_a_synthetic_two_fighter_capture(tmp_path: Path) -> None:
     result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(out), "--json", "--max-gap-ms", "80"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)  # exactly one JSON object on stdout
-    assert set(report) == {"takes", "errors"} and report["errors"] == []
+    assert set(report) == {"takes", "errors", "skipped"} and report["errors"] == report["skipped"] == []
     (take,) = report["takes"]
     assert set(take) == TAKE_KEYS
     assert take["actors"] == ["A", "B"] and take["format"] == "c3d" and take["unmapped"] == []
@@ -259,6 +259,40 @@ def test_a_converters_t_pose_in_front_of_a_bvh_motion_is_left_out(shared_data: P
     assert clip.n_frames == 303 and clip.t0 == pytest.approx(1 / 30)
     # The same motion as the other conversion, frame for frame (it lacks the T-pose).
     np.testing.assert_allclose(clip.positions[:, 0], other.actors["actor"].clips[0].positions[:, 0], atol=2e-3)
+
+
+QTM_6D = ("NO_OF_FRAMES\t2\nNO_OF_CAMERAS\t8\nNO_OF_BODIES\t1\nFREQUENCY\t100\nNO_OF_ANALOG\t0\n"
+          "DESCRIPTION\t--\nDATA_INCLUDED\t6D\nBODY_NAMES\tglove\nFrame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\n"
+          "1\t0.000\t1\t2\t3\t0\t0\t0\t0.5\n2\t0.010\t1\t2\t3\t0\t0\t0\t0.5\n")
+QTM_ANALOG = ("TOTAL_NO_OF_SAMPLES\t2\nNO_OF_CHANNELS\t2\nFREQUENCY\t1000\nCHANNEL_NAMES\tEMG1\tEMG2\n"
+              "SAMPLE\tTIME\tEMG1\tEMG2\n1\t0.000\t0.1\t0.2\n2\t0.001\t0.1\t0.2\n")
+
+
+def test_qtms_other_tsv_exports_in_a_folder_are_skipped(tmp_path: Path) -> None:
+    """QTM writes take_6d.tsv (rigid bodies) and take_a.tsv (analog) beside take.tsv: ingesting the
+    folder made each an error and the run exit 2. Met in a folder, they are skipped with a note;
+    named on the command line, one is still an error; a folder of nothing else writes nothing."""
+    (tmp_path / "take.tsv").write_text("NO_OF_FRAMES\t3\nNO_OF_MARKERS\t1\nFREQUENCY\t100\nMARKER_NAMES\tA\n"
+                                        "1\t2\t3\n1\t2\t3\n1\t2\t3\n")
+    (tmp_path / "take_6d.tsv").write_text(QTM_6D)
+    (tmp_path / "take_a.tsv").write_text(QTM_ANALOG)
+    out = tmp_path / "out" / "t.h5"
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    stderr = " ".join(result.stderr.split())
+    assert "take_6d.tsv: a QTM 6DOF rigid-body export, not 3D marker trajectories" in stderr and "error" not in stderr
+    assert "take_a.tsv: a QTM analog export, not 3D marker trajectories" in stderr
+    assert [t.name for t in read_takes(out)] == ["take"]
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out), "--json"])
+    assert [s["source"] for s in json.loads(result.stdout)["skipped"]] == [
+        (tmp_path / "take_6d.tsv").as_posix(), (tmp_path / "take_a.tsv").as_posix()]
+    result = runner.invoke(app, ["ingest", str(tmp_path / "take_6d.tsv"), "-o", str(tmp_path / "x.h5")])
+    assert result.exit_code == 2 and "error: " in result.stderr and "6DOF rigid-body export" in result.stderr
+    (tmp_path / "take.tsv").unlink()
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "x.h5")])
+    assert result.exit_code == 2, result.output
+    assert "no file there holds marker or joint trajectories; nothing written" in " ".join(result.stderr.split())
+    assert not (tmp_path / "x.h5").exists()
 
 
 def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:

@@ -18,6 +18,11 @@ class CaptureError(MaaipError, ValueError):
     """A capture file cannot be read; the message names the file and the problem."""
 
 
+class NotMarkerData(CaptureError):
+    """A readable file of another kind of data than trajectories (a QTM 6D, analog or force
+    export beside the 3D one): ingest skips it when it meets it in a folder."""
+
+
 @dataclass
 class Capture:
     """Marker (or joint) trajectories of one recording, in metres, world z-up.

@@ -36,6 +36,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from maaip.data.actors import GENERIC, Actor, split_actors
+from maaip.data.capture import NotMarkerData
 from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take, leading_reference_frames
 from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
@@ -97,9 +98,12 @@ class IngestResult:
     takes: list[TakeSummary]
     errors: list[dict[str, str]]
     output: Path | None  # None when nothing was written
+    #: files met in a folder that hold other data than trajectories (QTM's 6D, analog, force TSVs)
+    skipped: list[dict[str, str]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"takes": [t.to_dict() for t in self.takes], "errors": list(self.errors)}
+        return {"takes": [t.to_dict() for t in self.takes], "errors": list(self.errors),
+                "skipped": list(self.skipped)}
 
 
 def sha256(path: Path) -> str:
@@ -286,12 +290,24 @@ def ingest(
     takes: list[Take] = []
     summaries: list[TakeSummary] = []
     errors: list[dict[str, str]] = []
+    skipped: list[dict[str, str]] = []
     used: set[str] = set()
     for k, spec in enumerate(specs):
         if on_start:
             on_start(k, len(specs), spec.name)
         try:
             done = ingest_take(spec, config, markerset)
+        except NotMarkerData as exc:
+            if spec.found_in_folder:  # a QTM companion export beside the 3D one: not an error
+                skipped.append({"source": spec.files[0].as_posix(), "why": str(exc)})
+                if on_done:
+                    on_done(None, None)
+                continue
+            error = {"source": spec.files[0].as_posix(), "error": str(exc)}  # named by the user
+            errors.append(error)
+            if on_done:
+                on_done(None, error)
+            continue
         except MaaipError as exc:
             error = {"source": " + ".join(Path(f).as_posix() for f in spec.files), "error": str(exc)}
             errors.append(error)
@@ -315,7 +331,7 @@ def ingest(
         except OSError as exc:  # a folder, a read-only place...: a user problem, not a bug
             raise IngestError(f"{output}: cannot write the takes file ({exc.strerror or exc})") from None
         out = Path(output)
-    return IngestResult(summaries, errors, out)
+    return IngestResult(summaries, errors, out, skipped)
 
 
 @dataclass

@@ -103,6 +103,7 @@ class TakeSpec:
         up_axis, units, rate, null_string: reader overrides (see :meth:`reader_options`).
         time_range: (start_s, end_s) to keep, from the first sample; end_s may be inf.
         manifest: the captures.toml it came from (None when no manifest applied).
+        found_in_folder: met while walking a folder (not named by the user or a manifest).
     """
 
     name: str
@@ -116,6 +117,7 @@ class TakeSpec:
     time_range: tuple[float, float] | None = None
     null_string: str | None = None
     manifest: Path | None = None
+    found_in_folder: bool = False
 
     def reader_options(self) -> dict[str, Any]:
         """Keyword arguments for :func:`maaip.data.readers.read_capture` (only those set)."""
@@ -355,7 +357,7 @@ class _Discovery:
             self._claimed[file.resolve()] = len(self.takes)
         self.takes.append(take)
 
-    def add_file(self, file: Path, name: str) -> None:
+    def add_file(self, file: Path, name: str, found_in_folder: bool = False) -> None:
         resolved = file.resolve()
         if resolved in self._claimed:
             return
@@ -368,7 +370,7 @@ class _Discovery:
         defaults = chain[0].defaults if chain else {}
         fmt = CAPTURE_EXTENSIONS.get(file.suffix.lower(), file.suffix.lower().lstrip(".") or "unknown")
         take = TakeSpec(name=name, files=(file,), format=fmt, manifest=chain[0].path if chain else None,
-                        **defaults)
+                        found_in_folder=found_in_folder, **defaults)
         self._claimed[resolved] = len(self.takes)
         self._auto.add(len(self.takes))
         self.takes.append(take)
@@ -385,7 +387,7 @@ class _Discovery:
                 file = base / file_name
                 if file.suffix.lower() in CAPTURE_EXTENSIONS:
                     relative = file.relative_to(top).with_suffix("")
-                    self.add_file(file, "-".join(relative.parts))
+                    self.add_file(file, "-".join(relative.parts), found_in_folder=True)
 
     def finish(self) -> list[TakeSpec]:
         # Names chosen by users must be unique; ours give way.

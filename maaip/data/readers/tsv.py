@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from maaip.data.capture import Capture, CaptureError
+from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
     UNIT_SCALES,
     normalize_units,
@@ -177,6 +177,25 @@ def _slow_table(body: str, first_line: int, width: int, lead: list[str], n_marke
         raise
 
 
+#: DATA_INCLUDED values of QTM's other TSV exports, and what they hold.
+_COMPANION_DATA = {"6D": "6DOF rigid-body", "ANALOG": "analog", "FORCE": "force-plate", "SKELETON": "skeleton",
+                   "EYE TRACKER": "eye-tracker", "GAZE VECTOR": "gaze-vector"}
+#: Header keys that only those exports have (when DATA_INCLUDED is absent).
+_COMPANION_KEYS = {"NO_OF_BODIES": "6DOF rigid-body", "BODY_NAMES": "6DOF rigid-body", "NO_OF_CHANNELS": "analog",
+                   "CHANNEL_NAMES": "analog", "TOTAL_NO_OF_SAMPLES": "analog", "FORCE_PLATE_TYPE": "force-plate",
+                   "NO_OF_SKELETONS": "skeleton"}
+
+
+def _companion_kind(header: dict[str, list[str]]) -> str | None:
+    """What a QTM TSV that is not a 3D export holds ("6DOF rigid-body", "analog"...), else None."""
+    included = " ".join(header.get("DATA_INCLUDED", [])).strip().upper()
+    if included and included != "3D":
+        return _COMPANION_DATA.get(included, f"DATA_INCLUDED {included}")
+    if not included and "MARKER_NAMES" not in header:
+        return next((kind for key, kind in _COMPANION_KEYS.items() if key in header), None)
+    return None
+
+
 def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate: float | None,
            null_string: str) -> Capture:
     header: dict[str, list[str]] = {}
@@ -204,6 +223,10 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
                 columns = fields  # the column-name row (Frame, Time, "HeadL X"...)
         position = end + 1
 
+    companion = _companion_kind(header)
+    if companion is not None:
+        raise NotMarkerData(f"{source}: a QTM {companion} export, not 3D marker trajectories (QTM writes it "
+                            "beside the 3D .tsv of a take)")
     names = header.get("MARKER_NAMES")
     if not names:
         if columns is None:
@@ -212,8 +235,6 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
         if not names:
             raise CaptureError(f"{source}: no MARKER_NAMES line, and the column row names no 'X' columns")
     included = " ".join(header.get("DATA_INCLUDED", ["3D"])).upper()
-    if included and included != "3D":
-        raise CaptureError(f"{source}: DATA_INCLUDED is {included!r}; only 3D marker exports are supported")
     notes: list[str] = []
     n_markers = len(names)
     declared_markers = header.get("NO_OF_MARKERS")
