@@ -16,6 +16,7 @@ from maaip.data.c3d_writer import write_c3d
 from maaip.data.ingest import IngestConfig, ingest, sample_masks
 from maaip.data.takes import read_takes
 from test_cleaning import fighters  # the synthetic two-fighter generator of the cleaning tests
+from test_readers_c3d import write_c3d as write_raw_c3d  # writes what our writer refuses (no points)
 
 runner = CliRunner()
 TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed",
@@ -269,23 +270,26 @@ QTM_ANALOG = ("TOTAL_NO_OF_SAMPLES\t2\nNO_OF_CHANNELS\t2\nFREQUENCY\t1000\nCHANN
 
 
 def test_qtms_other_tsv_exports_in_a_folder_are_skipped(tmp_path: Path) -> None:
-    """QTM writes take_6d.tsv (rigid bodies) and take_a.tsv (analog) beside take.tsv: ingesting the
-    folder made each an error and the run exit 2. Met in a folder, they are skipped with a note;
+    """QTM writes take_6d.tsv (rigid bodies) and take_a.tsv (analog) beside take.tsv, and a lab's
+    folder may hold a force-plate C3D without points: ingesting the folder made each an error
+    and the run exit 2. Met in a folder, they are skipped with a note;
     named on the command line, one is still an error; a folder of nothing else writes nothing."""
     (tmp_path / "take.tsv").write_text("NO_OF_FRAMES\t3\nNO_OF_MARKERS\t1\nFREQUENCY\t100\nMARKER_NAMES\tA\n"
                                         "1\t2\t3\n1\t2\t3\n1\t2\t3\n")
     (tmp_path / "take_6d.tsv").write_text(QTM_6D)
     (tmp_path / "take_a.tsv").write_text(QTM_ANALOG)
+    write_raw_c3d(tmp_path / "plates.c3d", np.zeros((5, 0, 3)))  # no points: an analog-only C3D
     out = tmp_path / "out" / "t.h5"
     result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out)])
     assert result.exit_code == 0, result.output
     stderr = " ".join(result.stderr.split())
     assert "take_6d.tsv: a QTM 6DOF rigid-body export, not 3D marker trajectories" in stderr and "error" not in stderr
     assert "take_a.tsv: a QTM analog export, not 3D marker trajectories" in stderr
+    assert "plates.c3d: C3D holds no 3D points" in stderr
     assert [t.name for t in read_takes(out)] == ["take"]
     result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(out), "--json"])
     assert [s["source"] for s in json.loads(result.stdout)["skipped"]] == [
-        (tmp_path / "take_6d.tsv").as_posix(), (tmp_path / "take_a.tsv").as_posix()]
+        (tmp_path / name).as_posix() for name in ("plates.c3d", "take_6d.tsv", "take_a.tsv")]
     result = runner.invoke(app, ["ingest", str(tmp_path / "take_6d.tsv"), "-o", str(tmp_path / "x.h5")])
     assert result.exit_code == 2 and "error: " in result.stderr and "6DOF rigid-body export" in result.stderr
     (tmp_path / "take.tsv").unlink()

@@ -39,7 +39,7 @@ def _group_entry(group_id: int, name: str) -> bytes:
 
 
 def _chars(values: list[str]) -> tuple[int, list[int], bytes]:
-    width = max(1, max(len(v) for v in values))
+    width = max(1, max((len(v) for v in values), default=0))
     return -1, [width, len(values)], b"".join(v.ljust(width).encode() for v in values)
 
 
@@ -351,6 +351,15 @@ def test_a_label_given_to_several_trajectory_parts_is_one_marker(tmp_path: Path)
     assert capture.metadata["duplicate_labels"] == {"RHand": [1, 2], "Head": [3, 4]}  # columns of the result
     assert capture.flags["int_wrap"].shape == (20, 5)
     assert any("1 label given to several trajectory parts: each joined" in n for n in capture.metadata["notes"])
+
+
+def test_a_c3d_without_points_is_not_marker_data(tmp_path: Path) -> None:
+    """An analog-only C3D (a force-plate trial) reads as NotMarkerData, which ingest skips in a
+    folder (tests/test_ingest.py), naming what the file lacks."""
+    from maaip.data.capture import NotMarkerData
+
+    with pytest.raises(NotMarkerData, match="C3D holds no 3D points .*analog or force-plate data only"):
+        read_c3d(write_c3d(tmp_path / "plates.c3d", np.zeros((5, 0, 3))))
 
 
 def test_invalid_samples_and_residuals_in_metres(tmp_path: Path) -> None:

@@ -52,7 +52,7 @@ from typing import Any
 import c3d as pyc3d
 import numpy as np
 
-from maaip.data.capture import Capture, CaptureError
+from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
     UNIT_SCALES,
     normalize_units,
@@ -352,7 +352,8 @@ def _choose_layout(path: str, reader: _PyC3DReader, declared: int, size: int,
     """The first candidate layout whose frames fit the data section (else the parameters')."""
     layouts = reader.layouts()
     if not layouts:
-        raise CaptureError(f"{path}: C3D holds no 3D points (POINT:USED and header point count are 0)")
+        raise NotMarkerData(f"{path}: C3D holds no 3D points (POINT:USED and header point count are 0; "
+                            "analog or force-plate data only)")
     data_start = (int(reader.header.data_block) - 1) * 512
     for layout in layouts:
         if (size - data_start) // layout.frame_bytes >= declared:
