@@ -191,14 +191,16 @@ def retarget(
         say("error", error["error"])
     if not clips and not pairs:
         fail(f"{takes}: no take could be retargeted; nothing written")
-    table = Table(title=f"retarget: {takes}", box=box.SIMPLE_HEAD, pad_edge=False)
+    table = Table(title=f"retarget: {takes} (errors in mm)", box=box.SIMPLE_HEAD, pad_edge=False)
     for column in ("take", "actor"):  # folded, not cut: take names often differ only at the end
         table.add_column(column, overflow="fold")
-    for column in ("clip", "frames", "RMSE\nmm", "max\nmm", "foot pen.\nmm"):
+    for column in ("clip", "frames", "RMSE", "max", "feet\nbelow\nfloor"):
         table.add_column(column, justify="right", no_wrap=True)
+    table.add_column("worst\npoint\nRMSE", overflow="fold")  # a mislabelled marker shows here first
     for c in report["clips"]:
+        worst = "-" if c["worst_point"] is None else f"{c['worst_point']} {c['worst_point_rmse_mm']:.1f}"
         table.add_row(c["take"], c["actor"], str(c["clip"]), str(c["frames"]), f"{c['marker_rmse_mm']:.1f}",
-                      f"{c['max_error_mm']:.1f}", f"{c['foot_penetration_mm']:.1f}")
+                      f"{c['max_error_mm']:.1f}", f"{c['foot_penetration_mm']:.1f}", worst)
     console.print(table)
     for key, path in (("single", single), ("interaction", interaction)):
         if summary[key]["clips"]:

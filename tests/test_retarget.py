@@ -209,6 +209,28 @@ def test_the_fit_table_names_every_take_whole_on_an_80_column_terminal(tmp_path:
     assert all(name in folded for name in names)
 
 
+def test_the_fit_report_names_the_point_fitted_worst(tmp_path: Path) -> None:
+    """A label put on the wrong marker (RElbowOut tracking the left elbow) raises the clip's RMSE
+    a little; the report names the culprit, with its own RMS error, in --json and the table."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    labels, pos = markers_of(sway_motion(30))
+    pos[:, labels.index("RElbowOut")] = pos[:, labels.index("LElbowOut")]
+    path = tmp_path / "takes.h5"
+    write_takes(path, [marker_take("mislabelled", {"A": pos})])
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
+                                   "--interaction", str(tmp_path / "duo.h5"), "--json"])
+    assert res.exit_code == 0, res.output
+    (clip,) = json.loads(res.stdout)["clips"]
+    assert clip["worst_point"] == "RElbowOut"
+    assert clip["worst_point_rmse_mm"] > 3 * clip["marker_rmse_mm"] and clip["worst_point_rmse_mm"] > 100
+    res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
+                                   "--interaction", str(tmp_path / "duo.h5")], env={"COLUMNS": "120"})
+    assert f"RElbowOut {clip['worst_point_rmse_mm']:.1f}" in res.stdout
+
+
 def test_inspect_lists_a_takes_files_takes_as_a_table(tmp_path: Path) -> None:
     """One row per take (name, format, actors, rate, clips); it was one JSON blob wrapped over
     the cell, where a take's name could only be found by reading the braces."""

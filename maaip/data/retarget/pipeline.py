@@ -111,6 +111,24 @@ class ClipFit:
     qpos: np.ndarray
     errors: dict[str, float]
     targets: Targets | None = None  # scaled world targets (positions only), for checks
+    target_names: list[str] | None = None  # the marker or joint label of each target point
+
+
+def worst_point(clip_fit: ClipFit) -> tuple[str, float] | None:
+    """The target point (marker or joint) the clip's fit follows worst, and its RMS error (mm).
+
+    A mislabelled or swapped marker stands out here long before it shows in the clip's RMSE.
+    """
+    if clip_fit.targets is None or clip_fit.target_names is None:
+        return None
+    err = point_errors(Pose.from_qpos(clip_fit.qpos), clip_fit.targets).numpy()
+    seen = np.isfinite(err).any(axis=0)
+    if not seen.any():
+        return None
+    rms = np.full(err.shape[1], -1.0)
+    rms[seen] = np.sqrt(np.nanmean(err[:, seen] ** 2, axis=0))
+    k = int(np.argmax(rms))
+    return clip_fit.target_names[k], float(1000 * rms[k])
 
 
 @dataclass
@@ -436,7 +454,7 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
                                            settings.orientation_weight)
                 pose = Solver(fit_settings).solve(full, pose).pose
             fits.append(ClipFit(take.name, name, k, clip.rate, pose.qpos(), clip_errors(pose, targets, floor),
-                                targets))
+                                targets, list(at.names)))
         return fits
 
     out = dict(zip(prepared, _map_actors(fit_actor, list(prepared), settings.actor_workers)))
@@ -475,7 +493,8 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
     two-actor takes too), the interaction pairs (synchronous clips of two-actor takes, fighter 0
     first: ``agents`` names the actors of fighters 0 and 1, default the take's actor order) and a
     report ``{"clips": [{take, actor, clip, frames, marker_rmse_mm, max_error_mm,
-    foot_penetration_mm}], "takes": [...], "sources": [...], "settings": {...}}``.
+    foot_penetration_mm, worst_point, worst_point_rmse_mm}], "takes": [...], "sources": [...],
+    "settings": {...}}`` (:func:`worst_point`: the marker or joint fitted worst, its RMS error).
     ``progress(done, total, label)`` is called before each take (label: the take) and after each
     take's clips (done counts actor clips). Takes with more than two actors go to the single set.
     A take that cannot be fitted is skipped, as ingest skips a bad file: its error goes to
@@ -516,8 +535,11 @@ def retarget_takes(takes_path: str | Path, *, also_single: bool = False, agents:
                     continue  # a one-frame clip has no transition
                 clips[actor].append(MotionClip(name=f"{take.name}/clip{f.clip:03d}/{actor}", take=take.name,
                                                actor=actor, rate=f.rate, qpos=f.qpos, qvel=None, errors=f.errors))
+                worst = worst_point(f)
                 report["clips"].append({"take": take.name, "actor": actor, "clip": f.clip, "frames": len(f.qpos),
-                                        **{k: round(float(v), 3) for k, v in f.errors.items()}})
+                                        **{k: round(float(v), 3) for k, v in f.errors.items()},
+                                        "worst_point": None if worst is None else worst[0],
+                                        "worst_point_rmse_mm": None if worst is None else round(worst[1], 3)})
                 done += 1
                 if progress is not None:
                     progress(done, total, take.name)
