@@ -68,6 +68,7 @@ def write_c3d(
     subjects: tuple[list[str], list[str]] | None = None,
     header_rate: float | None = None,
     header_scale: float | None = None,
+    point_lists: dict[str, list[str]] | None = None,
 ) -> Path:
     """Write (T, M, 3) points. ``fourth`` is the raw 4th word (residual byte | camera byte << 8,
     negative = invalid); scale < 0 stores floats, > 0 int16 quanta of |scale|."""
@@ -92,6 +93,8 @@ def write_c3d(
         params.append((1, key, _chars(labels[start:start + 255])))
     if y_screen is not None:
         params += [(1, "X_SCREEN", _chars(["+X"])), (1, "Y_SCREEN", _chars([y_screen]))]
+    for key, names in (point_lists or {}).items():  # POINT:ANGLES, FORCES... (a model's outputs)
+        params.append((1, key, _chars(names)))
     if events:
         times = np.array([[0.0, e[1]] for e in events])  # (N, 2): minutes, seconds
         params += [(3, "USED", _ints([len(events)])), (3, "LABELS", _chars([e[0] for e in events])),
@@ -360,6 +363,26 @@ def test_a_c3d_without_points_is_not_marker_data(tmp_path: Path) -> None:
 
     with pytest.raises(NotMarkerData, match="C3D holds no 3D points .*analog or force-plate data only"):
         read_c3d(write_c3d(tmp_path / "plates.c3d", np.zeros((5, 0, 3))))
+
+
+@pytest.mark.parametrize("reader", ["py-c3d", "ezc3d"])
+def test_a_models_outputs_stored_as_points_are_not_markers(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           reader: str) -> None:
+    """Plug-in Gait writes its angles, forces, moments and powers as points that POINT:ANGLES...
+    name; read as markers they were degrees and newtons in millimetres, and 4 such points on 3
+    markers made the set's share of the labels too small to detect it."""
+    if reader == "ezc3d":
+        monkeypatch.setattr(c3d_module, "_read_pyc3d", _failing_pyc3d)
+    labels = ["Pat:LKNE", "Pat:LANK", "Pat:LHEE", "Pat:LKneeAngles", "Pat:LHipAngles", "Pat:LKneeMoment",
+              "Pat:LHipPower"]
+    capture = read_c3d(write_c3d(tmp_path / "pig.c3d", _walk_points(10, 7), labels=labels, point_lists={
+        "ANGLES": ["Pat:LKneeAngles", "Pat:LHipAngles"], "MOMENTS": ["Pat:LKneeMoment"], "POWERS": ["Pat:LHipPower"]}))
+    assert capture.metadata["reader"] == reader
+    assert capture.labels == ["Pat:LKNE", "Pat:LANK", "Pat:LHEE"] and capture.n_points == 3
+    np.testing.assert_allclose(capture.positions, _walk_points(10, 7)[:, :3] / 1000.0, rtol=1e-6)
+    assert capture.flags["int_wrap"].shape == (10, 3)
+    assert ("4 modelled outputs left out (angles, forces, moments, powers: not marker positions; "
+            "Pat:LKneeAngles, Pat:LHipAngles, Pat:LKneeMoment, ...)") in capture.metadata["notes"]
 
 
 def test_invalid_samples_and_residuals_in_metres(tmp_path: Path) -> None:

@@ -71,6 +71,9 @@ def _read(source: str) -> tuple[Any, Any, list[str], dict[str, Any]]:
                          if _values(params.get("MANUFACTURER", {}), k)},
         "subjects": None,
         "events": [],
+        # as c3d.MODELLED_GROUPS (this script runs isolated, without maaip on its path)
+        "modelled": [str(v).strip() for key in ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
+                     for v in _values(point, key)],
     }
     subjects = params.get("SUBJECTS")
     if subjects:

@@ -77,6 +77,10 @@ _PROCESSORS = {84: "intel", 85: "dec", 86: "mips"}
 _INT16_HALF_SPAN = 32767
 
 
+#: POINT parameters that list a model's outputs stored as points (the C3D standard's groups).
+MODELLED_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
+
+
 @dataclass
 class _RawC3D:
     """What either library gives us, still in file units and file axes."""
@@ -98,6 +102,7 @@ class _RawC3D:
     events: list[tuple[str, float, str]] = field(default_factory=list)  # (label, s from frame 1, context)
     notes: list[str] = field(default_factory=list)
     residuals_reliable: bool = True
+    modelled: list[str] = field(default_factory=list)  # labels of POINT:ANGLES, FORCES... (not markers)
 
 
 class _FallbackError(Exception):
@@ -432,6 +437,8 @@ def _read_pyc3d(path: str, size: int, processor: int) -> _RawC3D:
         if version and "version_label" not in manufacturer:
             manufacturer["version_label"] = ".".join(str(v) for v in version)
 
+        modelled = [label for key in MODELLED_GROUPS for label in _param_strings(reader.get(f"POINT:{key}"))]
+
         subjects = None
         if reader.get("SUBJECTS") is not None:
             subjects = {"names": _param_strings(reader.get("SUBJECTS:NAMES")),
@@ -445,7 +452,7 @@ def _read_pyc3d(path: str, size: int, processor: int) -> _RawC3D:
             frames_declared=declared,
             reader="py-c3d", x_screen=x_screen[0] if x_screen else None,
             y_screen=y_screen[0] if y_screen else None, manufacturer=manufacturer, subjects=subjects,
-            events=events, notes=notes,
+            events=events, notes=notes, modelled=modelled,
         )
     # Analog data are ignored, so py-c3d's analog complaints are noise.
     raw.notes += sorted({one_line(w.message) for w in caught if "analog" not in str(w.message).lower()})
@@ -506,6 +513,7 @@ def _read_ezc3d(path: str, size: int, processor: int) -> _RawC3D:
         x_screen=meta.get("x_screen"), y_screen=meta.get("y_screen"),
         manufacturer=meta.get("manufacturer") or {}, subjects=meta.get("subjects"),
         events=[(str(e[0]), float(e[1]), str(e[2])) for e in meta.get("events", [])],
+        modelled=[str(v) for v in meta.get("modelled", [])],
     )
     # ezc3d 1.7.2 residuals are wrong: 0 for every valid point of float files, and for integer
     # files it takes the camera byte (measured on pc_int.c3d: 63 where the residual byte is 5).
@@ -560,8 +568,30 @@ def _screen_up(y_screen: str | None) -> str | None:
     return text[-1] if text and text[-1] in "xyz" else None
 
 
+def _drop_modelled(raw: _RawC3D) -> None:
+    """Leave out the points that POINT:ANGLES, FORCES, MOMENTS, POWERS, SCALARS or REACTIONS name
+    (in place): a biomechanical model's outputs (Plug-in Gait's ``LKneeAngles``...), stored as
+    points but holding degrees or newtons, not marker positions."""
+    names = {label.strip() for label in raw.modelled if label.strip()}
+    if not names:
+        return
+    n_points = raw.xyz.shape[1]
+    labels = [label.strip() for label in raw.labels[:n_points]]
+    drop = [i for i, label in enumerate(labels) if label in names]
+    if not drop:
+        return
+    dropped = set(drop)
+    keep = [i for i in range(n_points) if i not in dropped]
+    raw.xyz, raw.residual = raw.xyz[:, keep], raw.residual[:, keep]
+    raw.labels = [raw.labels[i] for i in keep if i < len(raw.labels)]
+    shown = ", ".join(labels[i] for i in drop[:3]) + (", ..." if len(drop) > 3 else "")
+    raw.notes.append(f"{len(drop)} modelled outputs left out (angles, forces, moments, powers: not marker "
+                     f"positions; {shown})")
+
+
 def _to_capture(raw: _RawC3D, path: str, up_axis: str | None, units: str | None,
                 rate: float | None) -> Capture:
+    _drop_modelled(raw)
     n_frames, n_points, _ = raw.xyz.shape
     labels = list(raw.labels[:n_points])
     filled = [i for i in range(n_points) if i >= len(labels) or not labels[i]]
