@@ -130,6 +130,20 @@ def test_partial_and_foreign_label_sets() -> None:
     assert split_label("L_IAS", {"c7"}) is None
 
 
+def test_a_complete_set_matches_beside_a_models_virtual_points() -> None:
+    """A Nexus-processed Plug-in Gait file: the 39 markers beside the model's bone points
+    (PELO, LFEA...) and outputs: 39 of 115 labels, under half, so the set was not detected and
+    the actor could not be retargeted. Nearly all of a set present is that set; a few of its
+    names among many others still are not."""
+    pig = load_markerset("plug_in_gait").names()
+    bones = [f"{seg}{axis}" for seg in ("PEL", "LFE", "RFE", "LTI", "RTI", "LFO", "RFO", "LTO", "RTO", "TRX",
+                                        "HED", "LCL", "RCL", "LHU", "RHU", "LRA", "RRA", "LHN", "RHN")
+             for axis in "OALP"]
+    match = detect_markerset(pig + bones)
+    assert match is not None and match.markerset.name == "plug_in_gait" and len(match.matched) == 39
+    assert detect_markerset(pig[:8] + bones) is None
+
+
 def test_user_toml_and_errors(tmp_path) -> None:
     good = tmp_path / "mine.toml"
     good.write_text(

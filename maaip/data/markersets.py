@@ -24,7 +24,8 @@ Detection (:func:`detect_markerset`) compares a file's labels with each set's na
 case-insensitively, after stripping an actor prefix (``Derrick:C7``, ``A_HeadL``). With
 ``c`` = share of the set's required markers present and ``p`` = share of the labels that belong
 to the set, the score is their harmonic mean ``2 c p / (c + p)``; a set matches when
-``c >= MIN_COVERAGE`` and ``p >= MIN_PRECISION``.
+``c >= MIN_COVERAGE`` and ``p >= MIN_PRECISION``, or when ``c >= COMPLETE_COVERAGE`` (nearly all
+of the set is there, whatever else the labels hold: a model's virtual points, extra markers).
 """
 
 from __future__ import annotations
@@ -43,6 +44,10 @@ MIN_COVERAGE = 0.25
 MIN_PRECISION = 0.5
 #: Fewer matched labels than this never identify a set (one ``C7`` says nothing).
 MIN_MATCHED = 4
+#: A set with at least this share of its required markers present matches whatever else the
+#: labels hold (a Plug-in Gait file processed in Nexus carries its 39 markers beside ~60 model
+#: bone points and ~50 angle / force outputs, so the precision rule alone refused it).
+COMPLETE_COVERAGE = 0.75
 
 BUILTIN_NAMES: tuple[str, ...] = ("qualisys_animation", "plug_in_gait")
 
@@ -227,7 +232,9 @@ def detect_markerset(labels: list[str], candidates: dict[str, MarkerSet] | None 
     for ms in (candidates if candidates is not None else builtin_markersets()).values():
         m = match_markerset(labels, ms)
         precision = len(m.matched) / len(labels) if labels else 0.0
-        if len(m.matched) < min(MIN_MATCHED, len(ms.markers)) or m.coverage < MIN_COVERAGE or precision < min_precision:
+        if len(m.matched) < min(MIN_MATCHED, len(ms.markers)) or m.coverage < MIN_COVERAGE:
+            continue
+        if precision < min_precision and m.coverage < COMPLETE_COVERAGE:
             continue
         if best is None or m.score > best.score:
             best = m
