@@ -8,13 +8,18 @@ two-actor take of kind "joints"). Per take:
   :func:`~maaip.data.cleaning.clean_take` -> per clip and actor
   :func:`~maaip.data.resample.resample_positions`;
 * joints (BVH): read each file (one actor per file, same rate, cut to the shortest) -> time range ->
-  gap cleaning only -> positions and orientations resampled per clip.
+  a converter's leading reference pose left out (:func:`~maaip.data.cleaning.leading_reference_frames`)
+  -> gap cleaning only -> positions and orientations resampled per clip.
 
 A take that cannot be read is reported as an error (``{"source", "error"}``) and skipped; the others
-are written. Nothing is written when no take could be read. The file is written atomically.
+are written. A file met in a folder that holds other data than trajectories (QTM's 6D, analog or
+force TSV exports, a C3D without points: :class:`~maaip.data.capture.NotMarkerData`) is skipped
+(``IngestResult.skipped``), not an error. Nothing is written when no take could be read. The file is
+written atomically.
 
 Each take's ``report`` (JSON in takes.h5) holds: ``removed`` (frames per reason: ``contact_loss``,
-``long_gap``, ``short_clip``, ``time_range``), ``flagged_samples`` (per detector), ``filled_samples``,
+``long_gap``, ``short_clip``, ``time_range``, ``reference_pose``), ``notes`` (what the readers and the
+take assembly noticed, as the command prints them), ``flagged_samples`` (per detector), ``filled_samples``,
 ``frames_in`` / ``frames_kept`` and ``clips`` (``[start, stop)`` frame ranges at the source rate,
 after the time range), ``thresholds`` (the :class:`~maaip.data.cleaning.CleaningConfig`),
 ``rate_out``, ``cutoff_fraction``, and for marker takes ``split`` (actors, marker sets, missing and
