@@ -299,6 +299,24 @@ def test_qtms_other_tsv_exports_in_a_folder_are_skipped(tmp_path: Path) -> None:
     assert not (tmp_path / "x.h5").exists()
 
 
+@pytest.mark.shared
+def test_a_file_without_a_usable_rate_says_how_to_give_it(shared_data: Path, tmp_path: Path) -> None:
+    """'Frame Time: 0' said "pass rate=" (the reader's Python argument); the user's way is a
+    manifest beside the file, and with the one the message shows, the file ingests."""
+    text = (shared_data / "bvh" / "cmu_18_01.bvh").read_text()
+    (tmp_path / "walk.bvh").write_text("\n".join("Frame Time: 0" if line.startswith("Frame Time:") else line
+                                                for line in text.splitlines()) + "\n")
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 2
+    message = " ".join(result.stderr.split())
+    assert "walk.bvh: Frame Time is 0.0; give its rate in a captures.toml beside it ([defaults] rate = 30.0;" in message
+    (tmp_path / "captures.toml").write_text("version = 1\n[defaults]\nrate = 30.0\n")
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 0, result.output
+    (take,) = read_takes(tmp_path / "t.h5")
+    assert take.rate_in == 30.0 and take.actors["actor"].clips[0].n_frames == 303
+
+
 def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:
     _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
     (tmp_path / "captures.toml").write_text(

@@ -45,6 +45,10 @@ _UP_ROTATIONS: dict[str, np.ndarray] = {
 }
 
 
+#: How a user gives a capture the rate its file lacks (the readers' ``rate=`` argument).
+RATE_HINT = "its rate in a captures.toml beside it ([defaults] rate = 30.0; schema in maaip/data/manifest.py)"
+
+
 def normalize_units(units: str, source: str = "") -> str:
     """Return the canonical unit name ("m", "cm", "mm", "inch", "cmu") or raise CaptureError."""
     key = units.strip().lower()
@@ -244,6 +248,7 @@ def read_capture(
 __all__ = [
     "Capture",
     "CaptureError",
+    "RATE_HINT",
     "UNIT_SCALES",
     "join_label_fragments",
     "normalize_units",

@@ -38,6 +38,7 @@ import numpy as np
 
 from maaip.data.capture import Capture, CaptureError
 from maaip.data.readers import (
+    RATE_HINT,
     UNIT_SCALES,
     normalize_units,
     normalize_up_axis,
@@ -354,7 +355,7 @@ def read_bvh(
         elif frame_time > 0:
             used_rate = rate_from_frame_time(frame_time_text)
         else:
-            raise CaptureError(f"{source}: Frame Time is {frame_time}; pass rate=")
+            raise CaptureError(f"{source}: Frame Time is {frame_time}; give {RATE_HINT}")
         if not (np.isfinite(used_rate) and used_rate > 0):
             raise CaptureError(f"{source}: unusable sample rate {used_rate!r}")
 

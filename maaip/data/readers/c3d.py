@@ -54,6 +54,7 @@ import numpy as np
 
 from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
+    RATE_HINT,
     UNIT_SCALES,
     normalize_units,
     normalize_up_axis,
@@ -636,7 +637,7 @@ def _to_capture(raw: _RawC3D, path: str, up_axis: str | None, units: str | None,
     file_rate = raw.rate
     used_rate = float(rate) if rate is not None else file_rate
     if not (np.isfinite(used_rate) and used_rate > 0):
-        raise CaptureError(f"{path}: C3D has no usable point rate ({file_rate!r}); pass rate=")
+        raise CaptureError(f"{path}: C3D has no usable point rate ({file_rate!r}); give {RATE_HINT}")
     raw_events = sorted(raw.events, key=lambda item: item[1])  # metadata lists stay aligned with events
     events = []
     for label, seconds, context in raw_events:

@@ -21,6 +21,7 @@ import numpy as np
 
 from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
+    RATE_HINT,
     UNIT_SCALES,
     normalize_units,
     normalize_up_axis,
@@ -271,9 +272,9 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
         used_rate = 1.0 / float(np.median(np.diff(time_col)))
         notes.append("no FREQUENCY: rate estimated from the Time column")
     else:
-        raise CaptureError(f"{source}: no FREQUENCY in the header; pass rate=")
+        raise CaptureError(f"{source}: no FREQUENCY in the header; give {RATE_HINT}")
     if not (np.isfinite(used_rate) and used_rate > 0):
-        raise CaptureError(f"{source}: unusable sample rate {used_rate!r}; pass rate=")
+        raise CaptureError(f"{source}: unusable sample rate {used_rate!r}; give {RATE_HINT}")
 
     first_frame = int(frame_col[0]) if frame_col is not None and np.isfinite(frame_col[0]) else 1
     timestamps = None
