@@ -52,6 +52,7 @@ bench: setup
 	$(BIN)/python bench/ingest.py
 	$(BIN)/python bench/retarget.py
 	$(BIN)/python bench/retarget_bvh.py
+	$(BIN)/python bench/retarget_offsets.py
 	$(BIN)/python bench/train.py
 
 # Python 3.12 wheels, at this venv's versions, of what a bare PyTorch-with-CUDA image lacks, for
