@@ -170,7 +170,7 @@ def retarget(
 
             clips, pairs, report = retarget_takes(takes, also_single=also_single, agents=pair, progress=on_progress)
         attrs = {"sources": report["sources"], "settings": report["settings"]}
-        summary = {"clips": report["clips"], "single": {"clips": 0, "transitions": 0},
+        summary = {"clips": report["clips"], "takes": report["takes"], "single": {"clips": 0, "transitions": 0},
                    "interaction": {"clips": 0, "transitions": 0}, "errors": report["errors"]}
         if clips:
             ds = build_single(clips, attrs)

@@ -211,20 +211,31 @@ def test_the_fit_table_names_every_take_whole_on_an_80_column_terminal(tmp_path:
 
 def test_the_fit_report_names_the_point_fitted_worst(tmp_path: Path) -> None:
     """A label put on the wrong marker (RElbowOut tracking the left elbow) raises the clip's RMSE
-    a little; the report names the culprit, with its own RMS error, in --json and the table."""
+    a little; the report names the culprit, with its own RMS error, in --json and the table, and
+    --json's per-take calibration shows the offsets moved far from the set's (they were not in
+    --json at all)."""
     from typer.testing import CliRunner
 
     from maaip.cli import app
 
     labels, pos = markers_of(sway_motion(30))
+    right = pos.copy()
     pos[:, labels.index("RElbowOut")] = pos[:, labels.index("LElbowOut")]
     path = tmp_path / "takes.h5"
     write_takes(path, [marker_take("mislabelled", {"A": pos})])
+    write_takes(tmp_path / "right.h5", [marker_take("right", {"A": right})])
+    res = CliRunner().invoke(app, ["retarget", str(tmp_path / "right.h5"), "--single", str(tmp_path / "ds.h5"),
+                                   "--interaction", str(tmp_path / "duo.h5"), "--json"])
+    assert json.loads(res.stdout)["takes"][0]["offset_shift_mm"]["A"]["mean"] < 2
     res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
                                    "--interaction", str(tmp_path / "duo.h5"), "--json"])
     assert res.exit_code == 0, res.output
-    (clip,) = json.loads(res.stdout)["clips"]
+    report = json.loads(res.stdout)
+    (clip,) = report["clips"]
     assert clip["worst_point"] == "RElbowOut"
+    # Calibration moves the set's offsets to fit (up to 80 mm): a slip drags the arm's far from them.
+    shift = report["takes"][0]["offset_shift_mm"]["A"]
+    assert shift["mean"] > 10 and shift["max"] == pytest.approx(80.0) and shift["max_at"].startswith("R")
     assert clip["worst_point_rmse_mm"] > 3 * clip["marker_rmse_mm"] and clip["worst_point_rmse_mm"] > 100
     res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
                                    "--interaction", str(tmp_path / "duo.h5")], env={"COLUMNS": "120"})

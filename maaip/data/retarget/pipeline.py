@@ -114,6 +114,14 @@ class ClipFit:
     target_names: list[str] | None = None  # the marker or joint label of each target point
 
 
+def offset_shift_mm(offsets: np.ndarray, at: ActorTargets) -> dict[str, Any]:
+    """Mean and largest move (mm) of the calibrated offsets from the marker set's, and where."""
+    shift = 1000 * np.linalg.norm(np.asarray(offsets) - at.local, axis=1)
+    k = int(np.argmax(shift)) if len(shift) else 0
+    return {"mean": float(shift.mean()) if len(shift) else 0.0, "max": float(shift[k]) if len(shift) else 0.0,
+            "max_at": at.names[k] if len(shift) else None}
+
+
 def worst_point(clip_fit: ClipFit) -> tuple[str, float] | None:
     """The target point (marker or joint) the clip's fit follows worst, and its RMS error (mm).
 
@@ -458,7 +466,9 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
         return fits
 
     out = dict(zip(prepared, _map_actors(fit_actor, list(prepared), settings.actor_workers)))
-    info: dict = {"actor_scales": scales, "sources": {n: a.source for n, a in prepared.items()}}
+    info: dict = {"actor_scales": scales, "sources": {n: a.source for n, a in prepared.items()},
+                  # how far calibration moved each actor's points from the set's offsets (scaled m)
+                  "offset_shift_mm": {n: offset_shift_mm(offsets[n], prepared[n]) for n in prepared}}
     if settings.contact and len(out) == 2:
         info["penetration_before_mm"], info["penetration_after_mm"] = _refine_pairs(out, fit_settings, floor)
     source_floor = None if floor is None else floor / world_scale
