@@ -96,6 +96,13 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     assert (f"--preset, --control with --resume {run_dir}: a resumed run keeps the settings in its config.toml"
             in " ".join(changed.stderr.split()))
     assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2]
+    # --iterations 1 meant as "one more": it trained nothing, said "done" and wrote 1 into config.toml
+    config_before = (run_dir / "config.toml").read_text()
+    fewer = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "1"])
+    assert fewer.exit_code == 2, fewer.output
+    assert (f"{run_dir}: the run is at iteration 3, and --iterations is the new total, not a count to add: give "
+            "more than 3 (--iterations 4 trains 1 more); nothing changed") in " ".join(fewer.stderr.split())
+    assert (run_dir / "config.toml").read_text() == config_before
     resumed = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "4"])
     assert resumed.exit_code == 0, resumed.output
     assert "4 iterations (done)" in resumed.output

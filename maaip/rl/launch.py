@@ -87,6 +87,12 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
                              "start a new run with --out for other settings")
         config, state = resolve_resume(run_dir)
         run = config.run
+        done = int(state["iteration"])
+        if opts.iterations is not None and opts.iterations <= done:
+            # It would train nothing and write the smaller total into config.toml.
+            raise TrainError(f"{run_dir}: the run is at iteration {done}, and --iterations is the new total, "
+                             f"not a count to add: give more than {done} (--iterations {done + opts.iterations} "
+                             f"trains {opts.iterations} more); nothing changed")
         if opts.iterations is not None:
             run = replace(run, iterations=opts.iterations)
         if opts.device is not None:
