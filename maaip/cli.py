@@ -315,8 +315,8 @@ def report_curves(
 @report_app.command("imitation")
 def report_imitation(
     run: Annotated[str, typer.Argument(help="A trained run folder.")],
-    single: Annotated[str, typer.Option(help="The single-actor dataset (ds.h5).")],
-    interaction: Annotated[str, typer.Option(help="The interaction dataset (duo.h5).")],
+    single: Annotated[Optional[str], typer.Option(help="The single-actor dataset (default: the run's).")] = None,
+    interaction: Annotated[Optional[str], typer.Option(help="The interaction dataset (default: the run's).")] = None,
     envs: Annotated[int, typer.Option(help="Seeded scenes rolled out.", min=1)] = 8,
     steps: Annotated[int, typer.Option(help="Policy steps per scene.", min=1)] = 300,
     seed: Annotated[int, typer.Option(help="Seed of the scenes.", min=0)] = 0,

@@ -393,6 +393,10 @@ def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     assert result.exit_code == 0, result.output
     assert "2 scenes x 40 steps" in result.stdout and "gloves on target / min" in result.stdout
     assert f"{report['interaction']['nearest_neighbour']['ratio']:.2f}" in result.stdout  # the same seeded scenes
+    # Without the flags: the datasets the run was trained on (the flags were required).
+    plain = runner.invoke(app, ["report", "imitation", str(runs["none"]), "--envs", "2", "--steps", "40", "--json"])
+    assert plain.exit_code == 0, plain.output
+    assert json.loads(plain.stdout) == json.loads(json.dumps(report))
 
 
 def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(runs, tmp_path) -> None:

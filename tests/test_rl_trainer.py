@@ -51,6 +51,35 @@ def test_a_config_error_is_printed_whole(datasets, tmp_path: Path) -> None:
     assert not run_dir.exists()
 
 
+def test_resume_finds_the_datasets_from_another_folder_or_says_they_moved(datasets, tmp_path: Path,
+                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Trained with relative paths, the checkpoint kept them relative: --resume from another
+    folder said "ds.h5: no such file". It keeps them absolute now; a dataset that moved is named
+    with the flags that give its new place."""
+    import shutil
+
+    work = tmp_path / "project"
+    work.mkdir()
+    for path in datasets:
+        shutil.copy(path, work / path.name)
+    (work / "tiny.toml").write_text(dumps_toml(tiny_config(iterations=1)))
+    monkeypatch.chdir(work)
+    ds, duo = datasets[0].name, datasets[1].name
+    trained = CliRunner().invoke(app, ["train", "--single", ds, "--interaction", duo, "--config", "tiny.toml",
+                                       "--out", "run"])
+    assert trained.exit_code == 0, trained.output
+    monkeypatch.chdir(tmp_path)
+    resumed = CliRunner().invoke(app, ["train", "--resume", "project/run", "--iterations", "2"])
+    assert resumed.exit_code == 0 and "2 iterations (done)" in resumed.output, resumed.output
+    (work / duo).rename(tmp_path / duo)
+    moved = CliRunner().invoke(app, ["train", "--resume", "project/run", "--iterations", "3"])
+    assert moved.exit_code == 2
+    assert (f"{work / duo}: no such file (a dataset project/run was trained on); if it moved, pass --single / "
+            "--interaction where it is now") in " ".join(moved.stderr.split())
+    again = CliRunner().invoke(app, ["train", "--resume", "project/run", "--iterations", "3", "--interaction", duo])
+    assert again.exit_code == 0 and "3 iterations (done)" in again.output, again.output
+
+
 def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     ds, duo = datasets
     config_path = tmp_path / "tiny.toml"

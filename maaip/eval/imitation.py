@@ -588,16 +588,36 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
     )
 
 
-def report_imitation_run(run: Path | str, single: Path | str, interaction: Path | str, *, envs: int = 8,
-                         steps: int = 300, seed: int = 0) -> ImitationReport:
+def trained_datasets(run: Path) -> tuple[str | None, str | None]:
+    """The single-actor and (shared) interaction dataset a run was trained on, from its checkpoint."""
+    from maaip.rl.checkpoint import load_checkpoint
+
+    sources = load_checkpoint(run).get("sources") or {}
+    interaction = sources.get("interaction") or []
+    return sources.get("single"), (interaction[0] if len(interaction) == 1 else None)
+
+
+def report_imitation_run(run: Path | str, single: Path | str | None = None, interaction: Path | str | None = None,
+                         *, envs: int = 8, steps: int = 300, seed: int = 0) -> ImitationReport:
     """The imitation report of a trained run (``maaip report imitation``): ``envs`` seeded scenes of
-    ``steps`` policy steps with deterministic means, scored against both datasets."""
+    ``steps`` policy steps with deterministic means, scored against both datasets (by default the
+    ones the run was trained on)."""
     from maaip.errors import MaaipError
     from maaip.eval.clips import dataset_kind
 
     run = Path(run)
     if not run.is_dir():
         raise MaaipError(f"{run}: no such run folder")
+    if single is None or interaction is None:
+        trained_single, trained_interaction = trained_datasets(run)
+        single = single if single is not None else trained_single
+        interaction = interaction if interaction is not None else trained_interaction
+        for path, flag in ((single, "--single"), (interaction, "--interaction")):
+            if path is None:
+                raise MaaipError(f"{run}: its checkpoint names no one dataset for {flag} (one interaction "
+                                 f"dataset per fighter?); pass {flag}")
+            if not Path(path).is_file():
+                raise MaaipError(f"{path}: no such file (a dataset {run} was trained on); if it moved, pass {flag}")
     for path, expected in ((single, "single"), (interaction, "interaction")):
         kind = dataset_kind(path)
         if kind != expected:

@@ -97,5 +97,6 @@ def load_demonstrations(single_path: Path | str, interaction_paths: list[Path | 
         nxt = [np.concatenate([ds.next_self_obs[0], ds.next_self_obs[1]]) for ds in inters]
     ref_qpos = np.concatenate([ds.qpos for ds in inters])
     ref_qvel = np.concatenate([ds.qvel for ds in inters])
-    sources = {"single": str(single_path), "interaction": [str(p) for p in paths]}
+    # Absolute, so that --resume from another folder still finds them.
+    sources = {"single": str(single_path.resolve()), "interaction": [str(p.resolve()) for p in paths]}
     return from_arrays(single.obs, single.next_obs, obs, nxt, ref_qpos, ref_qvel, sources)
