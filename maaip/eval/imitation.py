@@ -614,8 +614,9 @@ def report_imitation_run(run: Path | str, single: Path | str | None = None, inte
         interaction = interaction if interaction is not None else trained_interaction
         for path, flag in ((single, "--single"), (interaction, "--interaction")):
             if path is None:
-                raise MaaipError(f"{run}: its checkpoint names no one dataset for {flag} (one interaction "
-                                 f"dataset per fighter?); pass {flag}")
+                why = ("was trained on one interaction dataset per fighter" if flag == "--interaction"
+                       else "names no single-actor dataset")
+                raise MaaipError(f"{run}: its checkpoint {why}; pass {flag} (the dataset to score against)")
             if not Path(path).is_file():
                 raise MaaipError(f"{path}: no such file (a dataset {run} was trained on); if it moved, pass {flag}")
     for path, expected in ((single, "single"), (interaction, "interaction")):

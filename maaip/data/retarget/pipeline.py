@@ -467,7 +467,7 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
 
     out = dict(zip(prepared, _map_actors(fit_actor, list(prepared), settings.actor_workers)))
     info: dict = {"actor_scales": scales, "sources": {n: a.source for n, a in prepared.items()},
-                  # how far calibration moved each actor's points from the set's offsets (scaled m)
+                  # how far calibration moved each actor's points from the set's offsets (mm, humanoid scale)
                   "offset_shift_mm": {n: offset_shift_mm(offsets[n], prepared[n]) for n in prepared}}
     if settings.contact and len(out) == 2:
         info["penetration_before_mm"], info["penetration_after_mm"] = _refine_pairs(out, fit_settings, floor)
