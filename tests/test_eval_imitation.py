@@ -296,3 +296,27 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     assert len(report.data_landed_per_minute) == 2 and min(report.landed_per_minute) > 0
     np.testing.assert_allclose(report.hand_speed_m_s, mean_hand_speed(obs))
     np.testing.assert_allclose(report.data_hand_speed_m_s, mean_hand_speed(np.moveaxis(duo.obs, 0, 1)))
+
+
+def test_report_imitation_defaults_to_the_runs_datasets_or_says_why_not(tmp_path) -> None:
+    """Without --single / --interaction the run's own datasets are scored against (checked in
+    test_eval_reports); a run trained on one interaction dataset per fighter, or whose dataset
+    moved, says which flag to give."""
+    import torch
+
+    from maaip.errors import MaaipError
+    from maaip.eval.imitation import report_imitation_run
+    from maaip.rl.checkpoint import FORMAT
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (tmp_path / "ds.h5").write_bytes(b"")
+    sources = {"single": str(tmp_path / "ds.h5"), "interaction": [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]}
+    torch.save({"format": FORMAT, "sources": sources}, run / "checkpoints" / "last.pt")
+    with pytest.raises(MaaipError, match=r"was trained on one interaction dataset per fighter; pass --interaction"):
+        report_imitation_run(run)
+    sources["interaction"] = [str(tmp_path / "moved.h5")]
+    torch.save({"format": FORMAT, "sources": sources}, run / "checkpoints" / "last.pt")
+    with pytest.raises(MaaipError, match=r"moved.h5: no such file \(a dataset .*run was trained on\); if it moved, "
+                                         r"pass --interaction"):
+        report_imitation_run(run)
