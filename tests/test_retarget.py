@@ -557,3 +557,4 @@ def test_an_exported_bvh_retargets_back_to_its_motion(tmp_path: Path) -> None:
     error = np.linalg.norm(got - expected, axis=-1)  # (T, 15) body origins
     assert error.max() < 0.015, np.round(error.max(0) * 1000, 1)
     assert hinge_error_deg(clip.qpos, qpos).mean() < 2.0
+    assert fit.info["offset_shift_mm"] == {}  # a joint map's offsets are not calibrated: nothing to say

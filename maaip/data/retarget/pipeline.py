@@ -468,7 +468,8 @@ def _retarget_take(take: Take, settings: RetargetSettings) -> TakeFit:
     out = dict(zip(prepared, _map_actors(fit_actor, list(prepared), settings.actor_workers)))
     info: dict = {"actor_scales": scales, "sources": {n: a.source for n, a in prepared.items()},
                   # how far calibration moved each actor's points from the set's offsets (mm, humanoid scale)
-                  "offset_shift_mm": {n: offset_shift_mm(offsets[n], prepared[n]) for n in prepared}}
+                  "offset_shift_mm": {n: offset_shift_mm(offsets[n], at) for n, at in prepared.items()
+                                      if at.kind == "markers"}}  # joint maps' offsets are not calibrated
     if settings.contact and len(out) == 2:
         info["penetration_before_mm"], info["penetration_after_mm"] = _refine_pairs(out, fit_settings, floor)
     source_floor = None if floor is None else floor / world_scale
