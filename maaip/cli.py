@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, counted
 
 app = typer.Typer(
     help="Motion capture of fighters -> clean datasets -> two physics-based fighters (MAAIP).",
@@ -50,11 +50,6 @@ def fail(message: str) -> None:
     """Print one error line and exit 2 (bad input)."""
     say("error", message)
     raise typer.Exit(2)
-
-
-def counted(n: int, noun: str) -> str:
-    """``n`` and ``noun``, plural unless ``n`` is 1: "1 take", "3 takes"."""
-    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 @app.command(rich_help_panel="Pipeline")
@@ -130,8 +125,6 @@ def ingest(
                         "(retarget maps them through a joint map)")
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
-    if result.output is None and not result.errors:  # every file met was skipped
-        fail(f"{', '.join(paths)}: no file there holds marker or joint trajectories; nothing written")
     if result.errors:
         if result.output is None and not as_json:
             say("error", "no input could be read; nothing written")

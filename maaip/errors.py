@@ -7,6 +7,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 
+def counted(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1: "1 take", "3 takes" (for messages)."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 class MaaipError(Exception):
     """A problem with the user's input; the message names the file and the problem."""
 

@@ -526,10 +526,10 @@ def leading_reference_frames(positions: list[np.ndarray], root: int = 0) -> tupl
     """
     frames, jump = 0, 0.0
     for p in positions:
-        rel = p - p[:, root : root + 1]
-        steps = np.nanmax(np.linalg.norm(np.diff(rel, axis=0), axis=-1), axis=1) if len(p) > 2 else np.zeros(0)
-        if len(steps) < 3:
+        if len(p) < 4:  # three steps at least: one out of the pose, the next, a median
             continue
+        rel = p - p[:, root : root + 1]
+        steps = np.nanmax(np.linalg.norm(np.diff(rel, axis=0), axis=-1), axis=1)
         median = float(np.nanmedian(steps))
         for k in range(min(MAX_REFERENCE_FRAMES, len(steps) - 1)):
             big = steps[k] > max(REFERENCE_JUMP_M, REFERENCE_JUMP_RATIO * max(steps[k + 1], median))

@@ -47,7 +47,7 @@ from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
 from maaip.data.takes import HDF5_SUFFIXES, ActorTake, Clip, Take, write_takes
-from maaip.errors import MaaipError, require_distinct, require_suffix
+from maaip.errors import MaaipError, counted, require_distinct, require_suffix
 
 
 class IngestError(MaaipError, ValueError):
@@ -207,9 +207,9 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
         for actor in actors:
             if actor.markerset is not None and actor.extras:  # the user may have expected them used
                 shown = ", ".join(actor.extras[:4]) + (", ..." if len(actor.extras) > 4 else "")
-                many = len(actor.extras) > 1
-                notes.append(f"{len(actor.extras)} label{'s' if many else ''} of {actor.name} {'are' if many else 'is'} "
-                             f"not in marker set {actor.markerset.name} and {'are' if many else 'is'} left out ({shown})")
+                verb = "are" if len(actor.extras) > 1 else "is"
+                notes.append(f"{counted(len(actor.extras), 'label')} of {actor.name} {verb} not in marker set "
+                             f"{actor.markerset.name} and {verb} left out ({shown})")
     else:
         raise IngestError(f"{source}: only BVH files can be grouped into one take (one file per marker take)")
     report["notes"] = notes
@@ -329,6 +329,10 @@ def ingest(
         summaries.append(done.summary)
         if on_done:
             on_done(done.summary, None)
+    if skipped and not takes and not errors:
+        names = ", ".join(Path(entry["source"]).name for entry in skipped)
+        raise IngestError(f"{', '.join(str(p) for p in paths)}: no file there holds marker or joint trajectories; "
+                          f"nothing written (skipped {names}: other data than trajectories)")
     out = None
     if takes:
         try:

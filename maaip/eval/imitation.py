@@ -592,7 +592,7 @@ def trained_datasets(run: Path) -> tuple[str | None, str | None]:
     """The single-actor and (shared) interaction dataset a run was trained on, from its checkpoint."""
     from maaip.rl.checkpoint import load_checkpoint
 
-    sources = load_checkpoint(run).get("sources") or {}
+    sources = load_checkpoint(run, mmap=True).get("sources") or {}  # the rollout loads the networks
     interaction = sources.get("interaction") or []
     return sources.get("single"), (interaction[0] if len(interaction) == 1 else None)
 
@@ -609,6 +609,8 @@ def report_imitation_run(run: Path | str, single: Path | str | None = None, inte
     if not run.is_dir():
         raise MaaipError(f"{run}: no such run folder")
     if single is None or interaction is None:
+        from maaip.rl.checkpoint import require_trained_datasets
+
         trained_single, trained_interaction = trained_datasets(run)
         single = single if single is not None else trained_single
         interaction = interaction if interaction is not None else trained_interaction
@@ -617,8 +619,7 @@ def report_imitation_run(run: Path | str, single: Path | str | None = None, inte
                 why = ("was trained on one interaction dataset per fighter" if flag == "--interaction"
                        else "names no single-actor dataset")
                 raise MaaipError(f"{run}: its checkpoint {why}; pass {flag} (the dataset to score against)")
-            if not Path(path).is_file():
-                raise MaaipError(f"{path}: no such file (a dataset {run} was trained on); if it moved, pass {flag}")
+            require_trained_datasets([path], run, flag)
     for path, expected in ((single, "single"), (interaction, "interaction")):
         kind = dataset_kind(path)
         if kind != expected:

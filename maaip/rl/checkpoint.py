@@ -75,11 +75,15 @@ def find_checkpoint(path: Path | str) -> Path:
 FORMAT = "maaip-train-checkpoint"
 
 
-def load_checkpoint(path: Path | str, map_location: str = "cpu") -> dict[str, Any]:
-    """The state dict that :func:`save_checkpoint` wrote; CheckpointError names what else the file is."""
+def load_checkpoint(path: Path | str, map_location: str = "cpu", mmap: bool = False) -> dict[str, Any]:
+    """The state dict that :func:`save_checkpoint` wrote; CheckpointError names what else the file is.
+
+    ``mmap``: tensors are mapped, not read, for a caller that wants the small entries only
+    (a paper-scale checkpoint's networks and replay buffers are hundreds of MB).
+    """
     path = find_checkpoint(path)
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
+        state = torch.load(path, map_location=map_location, weights_only=False, mmap=mmap)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
         raise CheckpointError(f"{path}: {_unreadable(path, exc)}") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
@@ -101,6 +105,14 @@ def _unreadable(path: Path, exc: Exception) -> str:
     if head.startswith(b"\x89HDF"):
         return "an HDF5 file (a dataset?), not a checkpoint (give a run folder or its checkpoints/*.pt)"
     return f"not a maaip checkpoint (give a run folder or its checkpoints/*.pt; torch: {' '.join(str(exc).split())})"
+
+
+def require_trained_datasets(paths: list[str], run_dir: Path | str, flags: str) -> None:
+    """The datasets a checkpoint names must still be where they were; else say how to give them."""
+    for path in paths:
+        if not Path(path).is_file():
+            raise CheckpointError(f"{path}: no such file (a dataset {run_dir} was trained on); if it moved, "
+                                  f"pass {flags}")
 
 
 def rank_state_path(run_dir: Path | str, rank: int) -> Path:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
-from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint
+from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint, require_trained_datasets
 from maaip.rl.config import TrainConfig, load_toml, preset
 from maaip.rl.demos import DemonstrationError, Demonstrations, load_demonstrations
 from maaip.rl.trainer import Trainer, TrainError, TrainSummary, resolve_resume
@@ -103,11 +103,8 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
         inter = interaction_paths(opts) if (opts.interaction or opts.interaction_0) else sources.get("interaction")
         if not single or not inter:
             raise TrainError(f"{run_dir}: the checkpoint names no datasets; pass --single and --interaction")
-        remembered = [p for p in ([] if opts.single else [single]) + ([] if opts.interaction or opts.interaction_0
-                                                                      else list(inter)) if not Path(p).is_file()]
-        if remembered:
-            raise TrainError(f"{remembered[0]}: no such file (a dataset {run_dir} was trained on); if it moved, "
-                             "pass --single / --interaction where it is now")
+        recorded = ([] if opts.single else [single]) + ([] if opts.interaction or opts.interaction_0 else inter)
+        require_trained_datasets(recorded, run_dir, "--single / --interaction where it is now")
         demos = load_demonstrations(single, inter)
         return Trainer(config, demos, run_dir, resume_state=state, progress=progress)
     if not opts.single:

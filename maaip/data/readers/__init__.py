@@ -13,11 +13,13 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from maaip.data.capture import Capture, CaptureError
+from maaip.errors import counted
 
 #: Length of one file unit in metres. "cmu" is the CMU ASF length unit: ``length 0.45`` in the
 #: ASF means one unit = 1/0.45 inch = 0.05644 m.
@@ -117,7 +119,8 @@ def join_label_fragments(capture: Capture) -> Capture:
     the next (last valid sample of one, first of the next) is no faster than
     :data:`FRAGMENT_JOIN_MAX_SPEED`; otherwise (two markers given one name) they stay apart.
     Positions, residuals and flags move together; ``metadata["joined_labels"]`` counts the
-    points joined into each label, ``metadata["duplicate_labels"]`` keeps those left apart.
+    points joined into each label, ``metadata["duplicate_labels"]`` keeps those left apart, and
+    ``metadata["notes"]`` says both.
     """
     repeats: dict[str, list[int]] = capture.metadata.get("duplicate_labels") or {}
     if not repeats:
@@ -125,23 +128,22 @@ def join_label_fragments(capture: Capture) -> Capture:
     valid = capture.valid
     times = np.asarray(capture.timestamps, dtype=np.float64)
     joined: dict[str, int] = {}
-    drop: list[int] = []
-    positions = capture.positions.copy()
-    residuals = None if capture.residuals is None else capture.residuals.copy()
-    flags = {name: mask.copy() for name, mask in capture.flags.items()}
     for label, columns in repeats.items():
-        owner = np.where(valid[:, columns], np.arange(len(columns)), -1)
-        if (valid[:, columns].sum(axis=1) > 1).any():
+        seen = valid[:, columns]
+        if (seen.sum(axis=1) > 1).any():
             continue  # seen twice at once: two markers
-        frames = np.flatnonzero(owner.max(axis=1) >= 0)
-        who = owner.max(axis=1)[frames]
-        change = np.flatnonzero(who[1:] != who[:-1])
+        frames = np.flatnonzero(seen.any(axis=1))
+        owner = np.asarray(columns)[seen[frames].argmax(axis=1)]  # the point valid at each such frame
+        change = np.flatnonzero(owner[1:] != owner[:-1])
         a, b = frames[change], frames[change + 1]
-        cols = np.asarray(columns)
-        step = np.linalg.norm(positions[b, cols[who[change + 1]]] - positions[a, cols[who[change]]], axis=-1)
-        if (step > FRAGMENT_JOIN_MAX_SPEED * (times[b] - times[a])).any():
-            continue
-        first, rest = columns[0], columns[1:]
+        step = np.linalg.norm(capture.positions[b, owner[change + 1]] - capture.positions[a, owner[change]], axis=-1)
+        if not (step > FRAGMENT_JOIN_MAX_SPEED * (times[b] - times[a])).any():
+            joined[label] = len(columns)
+    positions = capture.positions.copy() if joined else capture.positions
+    residuals = None if capture.residuals is None or not joined else capture.residuals.copy()
+    flags = {name: mask.copy() for name, mask in capture.flags.items()} if joined else capture.flags
+    for label in joined:
+        first, *rest = repeats[label]
         for column in rest:
             here = valid[:, column]
             positions[here, first] = positions[here, column]
@@ -149,35 +151,29 @@ def join_label_fragments(capture: Capture) -> Capture:
                 residuals[here, first] = residuals[here, column]
             for mask in flags.values():
                 mask[:, first] |= mask[:, column]
-        joined[label] = len(columns)
-        drop.extend(rest)
-    if not joined:
-        return capture
-    dropped = set(drop)
+    dropped = {c for label in joined for c in repeats[label][1:]}
     keep = [i for i in range(capture.n_points) if i not in dropped]
-    metadata = dict(capture.metadata)
     renumbered = {old: new for new, old in enumerate(keep)}
     apart = {label: [renumbered[c] for c in columns] for label, columns in repeats.items() if label not in joined}
+    metadata = {key: value for key, value in capture.metadata.items() if key != "duplicate_labels"}
+    metadata["notes"] = list(metadata.get("notes", []))
+    if joined:
+        metadata["joined_labels"] = joined
+        metadata["notes"].append(f"{counted(len(joined), 'label')} given to several trajectory parts: each joined "
+                                 f"into one trajectory ({len(dropped)} points fewer)")
     if apart:
         metadata["duplicate_labels"] = apart
-    else:
-        metadata.pop("duplicate_labels")
-    metadata["joined_labels"] = joined
-    metadata["notes"] = [note for note in metadata.get("notes", []) if "duplicated labels made unique" not in note]
-    metadata["notes"].append(f"{_labels(len(joined))} given to several trajectory parts: each joined into one "
-                             f"trajectory ({sum(joined.values()) - len(joined)} points fewer)")
-    if apart:
-        metadata["notes"].append(f"{_labels(len(apart))} given to two markers at once (or a jump between "
-                                 "parts) kept apart, made unique with _2, _3... suffixes")
+        metadata["notes"].append(
+            f"{len(apart)} duplicated labels made unique with _2, _3... suffixes" if not joined else
+            f"{counted(len(apart), 'label')} given to two markers at once (or a jump between parts) kept apart, "
+            "made unique with _2, _3... suffixes")
+    if not joined:
+        return replace(capture, metadata=metadata)
     return Capture(positions=positions[:, keep], labels=[capture.labels[i] for i in keep], rate=capture.rate,
                    source=capture.source, format=capture.format, first_frame=capture.first_frame,
                    residuals=None if residuals is None else residuals[:, keep], timestamps=capture.timestamps,
                    events=capture.events, metadata=metadata,
                    flags={name: mask[:, keep] for name, mask in flags.items()})
-
-
-def _labels(n: int) -> str:
-    return f"{n} label" if n == 1 else f"{n} labels"
 
 
 def one_line(text: object) -> str:

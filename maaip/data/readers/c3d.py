@@ -56,15 +56,16 @@ from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
     RATE_HINT,
     UNIT_SCALES,
+    join_label_fragments,
     normalize_units,
     normalize_up_axis,
     one_line,
-    join_label_fragments,
     rotate_points,
     unique_labels,
     up_rotation,
     wrap_errors,
 )
+from maaip.errors import counted
 
 _WORKER_SCRIPT = Path(__file__).with_name("_ezc3d_worker.py")
 #: Worker wall-clock budget: a fixed start-up allowance plus time proportional to the file size.
@@ -581,13 +582,12 @@ def _drop_modelled(raw: _RawC3D) -> None:
     drop = [i for i, label in enumerate(labels) if label in names]
     if not drop:
         return
-    dropped = set(drop)
-    keep = [i for i in range(n_points) if i not in dropped]
+    keep = sorted(set(range(n_points)) - set(drop))
     raw.xyz, raw.residual = raw.xyz[:, keep], raw.residual[:, keep]
     raw.labels = [raw.labels[i] for i in keep if i < len(raw.labels)]
     shown = ", ".join(labels[i] for i in drop[:3]) + (", ..." if len(drop) > 3 else "")
-    raw.notes.append(f"{len(drop)} modelled outputs left out (angles, forces, moments, powers: not marker "
-                     f"positions; {shown})")
+    raw.notes.append(f"{counted(len(drop), 'modelled output')} left out (angles, forces, moments, powers: not "
+                     f"marker positions; {shown})")
 
 
 def _to_capture(raw: _RawC3D, path: str, up_axis: str | None, units: str | None,
@@ -670,7 +670,6 @@ def _to_capture(raw: _RawC3D, path: str, up_axis: str | None, units: str | None,
         metadata["subjects"] = raw.subjects
     if repeats:
         metadata["duplicate_labels"] = repeats
-        metadata["notes"].append(f"{len(repeats)} duplicated labels made unique with _2, _3... suffixes")
     if filled:
         metadata["unlabeled_points"] = filled
     return Capture(positions=positions, labels=labels, rate=used_rate, source=path, format="c3d",

@@ -23,9 +23,9 @@ from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
     RATE_HINT,
     UNIT_SCALES,
+    join_label_fragments,
     normalize_units,
     normalize_up_axis,
-    join_label_fragments,
     rotate_points,
     unique_labels,
     up_rotation,
@@ -322,7 +322,6 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
     }
     if repeats:
         metadata["duplicate_labels"] = repeats
-        notes.append(f"{len(repeats)} duplicated labels made unique with _2, _3... suffixes")
     return join_label_fragments(Capture(positions=positions, labels=labels, rate=used_rate, source=source,
                                         format="tsv", first_frame=first_frame, timestamps=timestamps,
                                         events=events, metadata=metadata))

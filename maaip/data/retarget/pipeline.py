@@ -115,11 +115,11 @@ class ClipFit:
 
 
 def offset_shift_mm(offsets: np.ndarray, at: ActorTargets) -> dict[str, Any]:
-    """Mean and largest move (mm) of the calibrated offsets from the marker set's, and where."""
+    """Mean and largest move (mm) of the calibrated offsets from the marker set's, and where
+    (an actor has at least 3 targets: fewer is refused before calibration)."""
     shift = 1000 * np.linalg.norm(np.asarray(offsets) - at.local, axis=1)
-    k = int(np.argmax(shift)) if len(shift) else 0
-    return {"mean": float(shift.mean()) if len(shift) else 0.0, "max": float(shift[k]) if len(shift) else 0.0,
-            "max_at": at.names[k] if len(shift) else None}
+    k = int(np.argmax(shift))
+    return {"mean": float(shift.mean()), "max": float(shift[k]), "max_at": at.names[k]}
 
 
 def worst_point(clip_fit: ClipFit) -> tuple[str, float] | None:
