@@ -143,8 +143,7 @@ def retarget(
     """Fit the simulation humanoid to every actor of every take; write the HDF5 training datasets."""
     from rich.progress import Progress
 
-    from maaip.data.datasets import (build_interaction, build_single, check_dataset_outputs, write_interaction,
-                                     write_single)
+    from maaip.data.datasets import build_interaction, build_single, check_dataset_outputs, write_datasets
     from maaip.data.retarget import retarget_takes
 
     pair = None
@@ -165,13 +164,13 @@ def retarget(
         attrs = {"sources": report["sources"], "settings": report["settings"]}
         summary = {"clips": report["clips"], "takes": report["takes"], "single": {"clips": 0, "transitions": 0},
                    "interaction": {"clips": 0, "transitions": 0}, "errors": report["errors"]}
-        if clips:
-            ds = build_single(clips, attrs)
-            write_single(single, ds)
+        ds = build_single(clips, attrs) if clips else None
+        duo = build_interaction(pairs, attrs) if pairs else None
+        write_datasets(single=None if ds is None else (single, ds),
+                       interaction=None if duo is None else (interaction, duo))
+        if ds is not None:
             summary["single"] = {"clips": len(ds.clips), "transitions": ds.n_transitions}
-        if pairs:
-            duo = build_interaction(pairs, attrs)
-            write_interaction(interaction, duo)
+        if duo is not None:
             summary["interaction"] = {"clips": len(duo.pairs), "transitions": duo.n_transitions}
     except MaaipError as exc:
         fail(str(exc))

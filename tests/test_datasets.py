@@ -8,7 +8,7 @@ import pytest
 
 from maaip.data.datasets import (
     DatasetError, MotionClip, build_interaction, build_single, read_interaction, read_single,
-    write_interaction, write_single,
+    write_datasets, write_interaction, write_single,
 )
 from maaip.sim.env import FightEnv
 from maaip.sim.humanoid import humanoid_model
@@ -116,6 +116,26 @@ def test_a_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path, pair, mon
     with pytest.raises(RuntimeError):
         write_single(tmp_path / "new.h5", build_single([pair[0]]))
     assert not (tmp_path / "new.h5").exists()
+
+
+def test_a_retargets_two_datasets_are_renamed_into_place_together(tmp_path, pair, monkeypatch) -> None:
+    """A failure while the second file is written keeps both earlier files: ds.h5 was renamed
+    into place before duo.h5 was written, so a failed (or interrupted) retarget left a new
+    single-actor set beside the old interaction set."""
+    import maaip.data.datasets as datasets
+
+    single, duo = tmp_path / "ds.h5", tmp_path / "duo.h5"
+    write_datasets(single=(single, build_single([pair[0]])), interaction=(duo, build_interaction([pair])))
+    before = single.read_bytes(), duo.read_bytes()
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(datasets, "_fill_interaction", broken)
+    with pytest.raises(KeyboardInterrupt):
+        write_datasets(single=(single, build_single(list(pair))), interaction=(duo, build_interaction([pair])))
+    assert (single.read_bytes(), duo.read_bytes()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds.h5", "duo.h5"]
 
 
 def test_motion_qvel_rejects_bad_shapes() -> None:

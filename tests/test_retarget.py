@@ -209,6 +209,28 @@ def test_the_fit_table_names_every_take_whole_on_an_80_column_terminal(tmp_path:
     assert all(name in folded for name in names)
 
 
+def test_an_unwritable_dataset_path_is_refused_before_fitting(tmp_path: Path) -> None:
+    """``--interaction`` naming a folder (or a path under a file) is refused before anything is
+    fitted or written: the user's ds.h5 was replaced first and the command failed after."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    _, pos = markers_of(sway_motion(6))
+    path = tmp_path / "takes.h5"
+    write_takes(path, [marker_take("take", {"A": pos})])
+    single = tmp_path / "ds.h5"
+    single.write_bytes(b"the user's earlier dataset")
+    (tmp_path / "folder.h5").mkdir()
+    (tmp_path / "afile").write_text("")
+    for interaction, problem in ((tmp_path / "folder.h5", "it is a folder, not a file"),
+                                 (tmp_path / "afile" / "duo.h5", f"{tmp_path / 'afile'} is a file, not a folder")):
+        res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(single), "--interaction",
+                                       str(interaction), "--also-single"])
+        assert res.exit_code == 2 and res.stderr.strip() == f"error: {interaction}: cannot write: {problem}"
+        assert single.read_bytes() == b"the user's earlier dataset"
+
+
 def test_the_fit_report_names_the_point_fitted_worst(tmp_path: Path) -> None:
     """A label put on the wrong marker (RElbowOut tracking the left elbow) raises the clip's RMSE
     a little; the report names the culprit, with its own RMS error, in --json and the table, and

@@ -22,6 +22,7 @@ by code with other observation features is refused.
 from __future__ import annotations
 
 import json
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.data.takes import HDF5_SUFFIXES, atomic_path
+from maaip.data.takes import HDF5_SUFFIXES, atomic_path, check_writable
 from maaip.errors import MaaipError, require_distinct, require_file, require_suffix
 from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
 from maaip.sim.kinematics import body_states_from_motion, motion_qvel
@@ -207,40 +208,61 @@ def _write_clip(group: h5py.Group, clip: MotionClip) -> None:
 
 def check_dataset_outputs(single: Path | str, interaction: Path | str, takes: Path | str) -> None:
     """Refuse, before minutes of fitting, dataset paths that would replace the takes file, each
-    other, or a file of another format (``--single RUN/checkpoints/last.pt``)."""
+    other, or a file of another format (``--single RUN/checkpoints/last.pt``), or that cannot be
+    written (a folder there, a file where a folder should be)."""
     for path in (single, interaction):
         require_suffix(path, HDF5_SUFFIXES, "a dataset is HDF5", DatasetError)
+        check_writable(path)
     require_distinct([single, interaction], [takes], DatasetError)
+
+
+def _fill_single(h5: h5py.File, ds: SingleDataset) -> None:
+    _write_attrs(h5, ds.attrs)
+    clips = h5.create_group("clips")
+    for k, clip in enumerate(ds.clips):
+        _write_clip(clips.create_group(f"{k:04d}"), clip)
+    tr = h5.create_group("transitions")
+    _array(tr, "obs", ds.obs, np.float32)
+    _array(tr, "next_obs", ds.next_obs, np.float32)
+    _array(tr, "clip_index", ds.clip_index, np.int32)
+
+
+def _fill_interaction(h5: h5py.File, ds: InteractionDataset) -> None:
+    _write_attrs(h5, ds.attrs)
+    pairs = h5.create_group("pairs")
+    for k, pair in enumerate(ds.pairs):
+        g = pairs.create_group(f"{k:04d}")
+        for i, clip in enumerate(pair):
+            _write_clip(g.create_group(f"fighter{i}"), clip)
+    tr = h5.create_group("transitions")
+    _array(tr, "obs", ds.obs, np.float32)
+    _array(tr, "next_self_obs", ds.next_self_obs, np.float32)
+    _array(tr, "clip_index", ds.clip_index, np.int32)
+    _array(tr, "qpos", ds.qpos, np.float64)
+    _array(tr, "qvel", ds.qvel, np.float64)
 
 
 def write_single(path: Path | str, ds: SingleDataset) -> None:
     """Write a single-actor dataset atomically (nothing appears under ``path`` on failure)."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
-        _write_attrs(h5, ds.attrs)
-        clips = h5.create_group("clips")
-        for k, clip in enumerate(ds.clips):
-            _write_clip(clips.create_group(f"{k:04d}"), clip)
-        tr = h5.create_group("transitions")
-        _array(tr, "obs", ds.obs, np.float32)
-        _array(tr, "next_obs", ds.next_obs, np.float32)
-        _array(tr, "clip_index", ds.clip_index, np.int32)
+    write_datasets(single=(path, ds))
 
 
 def write_interaction(path: Path | str, ds: InteractionDataset) -> None:
     """Write an interaction dataset atomically."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
-        _write_attrs(h5, ds.attrs)
-        pairs = h5.create_group("pairs")
-        for k, pair in enumerate(ds.pairs):
-            g = pairs.create_group(f"{k:04d}")
-            for i, clip in enumerate(pair):
-                _write_clip(g.create_group(f"fighter{i}"), clip)
-        tr = h5.create_group("transitions")
-        _array(tr, "obs", ds.obs, np.float32)
-        _array(tr, "next_self_obs", ds.next_self_obs, np.float32)
-        _array(tr, "clip_index", ds.clip_index, np.int32)
-        _array(tr, "qpos", ds.qpos, np.float64)
-        _array(tr, "qvel", ds.qvel, np.float64)
+    write_datasets(interaction=(path, ds))
+
+
+def write_datasets(single: tuple[Path | str, SingleDataset] | None = None,
+                   interaction: tuple[Path | str, InteractionDataset] | None = None) -> None:
+    """Write the datasets of one retarget together: both files are written in full beside their
+    targets before either is renamed into place, so a failure (or Ctrl-C) while writing leaves
+    the user's earlier ``ds.h5`` and ``duo.h5`` as they were, not a new one beside an old one."""
+    with ExitStack() as stack:
+        for item, fill in ((single, _fill_single), (interaction, _fill_interaction)):
+            if item is not None:
+                tmp = stack.enter_context(atomic_path(item[0]))
+                with h5py.File(tmp, "w") as h5:
+                    fill(h5, item[1])
 
 
 # ---------------------------------------------------------------------------- reading
