@@ -72,7 +72,7 @@ def ingest(
     config = IngestConfig(rate_out=rate, markerset=markerset,
                           cleaning=replace(CleaningConfig(), max_gap_s=max_gap_ms / 1000.0))
     tables: list[Table] = []
-    with Progress(console=err_console, transient=True, disable=as_json) as progress:
+    with Progress(console=err_console, transient=True, disable=as_json or not err_console.is_terminal) as progress:
         task = progress.add_task("ingest", total=None)
 
         def on_start(index: int, total: int, name: str) -> None:
@@ -154,7 +154,7 @@ def retarget(
         pair = (names[0], names[1])
     try:
         check_dataset_outputs(single, interaction, takes)
-        with Progress(console=err_console, transient=True, disable=as_json) as progress:
+        with Progress(console=err_console, transient=True, disable=as_json or not err_console.is_terminal) as progress:
             task = progress.add_task("retarget", total=None)
 
             def on_progress(done: int, total: int, label: str) -> None:

@@ -12,6 +12,12 @@ def counted(n: int, noun: str) -> str:
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line, for quoting in ours (a KeyError's without its quotes)."""
+    text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+    return " ".join(str(text).split())
+
+
 class MaaipError(Exception):
     """A problem with the user's input; the message names the file and the problem."""
 

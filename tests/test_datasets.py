@@ -99,6 +99,52 @@ def test_stale_spec_hash_and_nan_are_refused(tmp_path, pair) -> None:
         read_single(path)
 
 
+def damage_first_chunk(path, dataset: str) -> None:
+    """Overwrite the start of ``dataset``'s first stored (gzip) chunk, as a bad copy or disk would."""
+    with h5py.File(path, "r") as h5:
+        offset = h5[dataset].id.get_chunk_info(0).byte_offset
+    with open(path, "r+b") as handle:
+        handle.seek(offset)
+        handle.write(b"\xff" * 64)
+
+
+def test_a_damaged_or_malformed_dataset_is_one_line_naming_what(tmp_path, pair) -> None:
+    """Files that open but are damaged inside ended in tracebacks (OSError from h5py, KeyError,
+    ZeroDivisionError in inspect) or passed as valid (a pair whose fighters differ in length)."""
+    path = tmp_path / "ds.h5"
+    write_single(path, build_single([pair[0]]))
+    damage_first_chunk(path, "transitions/obs")
+    with pytest.raises(DatasetError, match=r"ds.h5: /transitions/obs cannot be read, the file is damaged \("):
+        read_single(path)
+
+    for attr, value, problem in (("rate", 0.0, "has rate 0.0, not a positive number"),
+                                 ("rate", "abc", "has rate 'abc', not a positive number"),
+                                 ("name", None, "has no 'name' attribute")):
+        write_single(path, build_single([pair[0]]))
+        with h5py.File(path, "r+") as h5:
+            if value is None:
+                del h5["clips/0000"].attrs[attr]
+            else:
+                h5["clips/0000"].attrs[attr] = value
+        with pytest.raises(DatasetError, match=f"ds.h5: /clips/0000 {problem}"):
+            read_single(path)
+    write_single(path, build_single([pair[0]]))
+    with h5py.File(path, "r+") as h5:
+        del h5["transitions"]
+    with pytest.raises(DatasetError, match=r"ds.h5: damaged dataset \(.*'transitions' doesn't exist"):
+        read_single(path)
+
+    duo = tmp_path / "duo.h5"
+    write_interaction(duo, build_interaction([pair]))
+    with h5py.File(duo, "r+") as h5:
+        for key in ("qpos", "qvel"):
+            short = h5[f"pairs/0000/fighter1/{key}"][:10]
+            del h5[f"pairs/0000/fighter1/{key}"]
+            h5[f"pairs/0000/fighter1/{key}"] = short
+    with pytest.raises(DatasetError, match="duo.h5: pair 0000: fighter0 has 40 frames, fighter1 10"):
+        read_interaction(duo)
+
+
 def test_a_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path, pair, monkeypatch) -> None:
     path = tmp_path / "ds.h5"
     write_single(path, build_single([pair[0]]))
@@ -155,7 +201,9 @@ def test_inspect_describes_valid_files_and_rejects_tampered_ones(tmp_path, pair)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["kind"] == "interaction" and summary["obs_spec_matches"] is True
-    assert (summary["clips"], summary["frames"], summary["transitions"]) == (1, 80, 39)
+    # A pair's 40 frames are 40 frames of sparring (they read 80, twice the time, as each fighter was counted).
+    assert (summary["clips"], summary["frames"], summary["transitions"]) == (1, 40, 39)
+    assert summary["seconds"] == pytest.approx(40 / RATE)
     assert summary["rate"] == [RATE]  # train needs the policy's 30 Hz: the user can check it here
     assert summary["fit_errors"]["marker_rmse_mm"] == {"mean": 3.0, "max": 3.0}
 

@@ -7,6 +7,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -262,6 +263,41 @@ def test_the_fit_report_names_the_point_fitted_worst(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
                                    "--interaction", str(tmp_path / "duo.h5")], env={"COLUMNS": "120"})
     assert f"RElbowOut {clip['worst_point_rmse_mm']:.1f}" in res.stdout
+
+
+def test_a_damaged_takes_file_is_one_line_and_inspect_counts_a_take_once(tmp_path: Path) -> None:
+    """A takes file with a damaged chunk, a missing attribute or positions that do not match its
+    labels ended in a traceback; and inspect counted a two-actor take's clips and time per actor
+    (a 6-frame take read 12 frames, 2 clips, where its own row said 1)."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+    from maaip.data.takes import read_takes
+    from maaip.errors import MaaipError
+    from test_datasets import damage_first_chunk
+
+    _, pos = markers_of(sway_motion(6))
+    path = tmp_path / "takes.h5"
+    write_takes(path, [marker_take("take", {"A": pos, "B": pos})])
+    res = CliRunner().invoke(app, ["inspect", str(path), "--json"])
+    summary = json.loads(res.stdout)
+    assert (summary["clips"], summary["frames"], summary["seconds"]) == (1, 6, pytest.approx(6 / RATE))
+    assert summary["takes"][0]["clips"] == 1
+
+    damage_first_chunk(path, "takes/take/A/clip_000/positions")
+    for args in (["inspect", str(path)], ["retarget", str(path), "--single", str(tmp_path / "ds.h5"),
+                                          "--interaction", str(tmp_path / "duo.h5")]):
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 2 and "Traceback" not in res.output
+        assert res.stderr.startswith(f"error: {path}: damaged takes file (") and len(res.stderr.splitlines()) == 1
+    for change, problem in ((lambda g: g.attrs.__delitem__("actors"), r"damaged takes file \(.*'actors'"),
+                            (lambda g: g["A"].attrs.__setitem__("labels", "[\"one\"]"),
+                             r"take take actor A clip_000: positions \(6, \d+, 3\) do not match 1 labels")):
+        write_takes(path, [marker_take("take", {"A": pos, "B": pos})])
+        with h5py.File(path, "r+") as h5:
+            change(h5["takes/take"])
+        with pytest.raises(MaaipError, match=f"{path}: {problem}"):
+            read_takes(path)
 
 
 def test_inspect_lists_a_takes_files_takes_as_a_table(tmp_path: Path) -> None:

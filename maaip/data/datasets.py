@@ -32,7 +32,7 @@ import numpy as np
 
 from maaip import __version__
 from maaip.data.takes import HDF5_SUFFIXES, atomic_path, check_writable
-from maaip.errors import MaaipError, require_distinct, require_file, require_suffix
+from maaip.errors import MaaipError, one_line, require_distinct, require_file, require_suffix
 from maaip.sim.humanoid import QPOS_SIZE, QVEL_SIZE
 from maaip.sim.kinematics import body_states_from_motion, motion_qvel
 from maaip.sim.observations import FULL_SIZE, FULL_SPEC, SELF_SIZE, BodyStates, observe, observe_self
@@ -304,7 +304,11 @@ def _open(path: Path | str, schema: str) -> tuple[h5py.File, dict[str, Any]]:
 def _checked(path: Path | str, group: h5py.Group, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
     if name not in group:
         raise DatasetError(f"{path}: missing {group.name}/{name}")
-    data = group[name][()]
+    try:
+        data = group[name][()]
+    except OSError as exc:  # a chunk h5py cannot decode: bytes overwritten, or a copy gone wrong
+        raise DatasetError(f"{path}: {group.name}/{name} cannot be read, the file is damaged "
+                           f"({one_line(exc)})") from None
     if data.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, data.shape)):
         raise DatasetError(f"{path}: {group.name}/{name} has shape {data.shape}, expected {shape}")
     if data.dtype.kind == "f" and not np.isfinite(data).all():
@@ -316,8 +320,20 @@ def _read_clip(path: Path | str, g: h5py.Group) -> MotionClip:
     qpos = _checked(path, g, "qpos", (None, QPOS_SIZE))
     qvel = _checked(path, g, "qvel", (len(qpos), QVEL_SIZE))
     a = _read_attrs(g)  # type: ignore[arg-type]
-    return MotionClip(name=str(a["name"]), take=str(a["take"]), actor=str(a["actor"]), rate=float(a["rate"]),
-                      qpos=qpos, qvel=qvel, errors=dict(a.get("errors") or {}))
+    for key in ("name", "take", "actor", "rate"):
+        if key not in a:
+            raise DatasetError(f"{path}: {g.name} has no {key!r} attribute")
+    try:
+        rate = float(a["rate"])
+    except (TypeError, ValueError):
+        rate = float("nan")
+    if not (np.isfinite(rate) and rate > 0):
+        raise DatasetError(f"{path}: {g.name} has rate {a['rate']!r}, not a positive number of frames a second")
+    try:
+        return MotionClip(name=str(a["name"]), take=str(a["take"]), actor=str(a["actor"]), rate=rate,
+                          qpos=qpos, qvel=qvel, errors=dict(a.get("errors") or {}))
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
 
 
 def read_single(path: Path | str) -> SingleDataset:
@@ -331,7 +347,7 @@ def read_single(path: Path | str) -> SingleDataset:
             next_obs = _checked(path, tr, "next_obs", (len(obs), SELF_SIZE))
             index = _checked(path, tr, "clip_index", (len(obs),))
         except KeyError as exc:
-            raise DatasetError(f"{path}: missing group {exc}") from None
+            raise DatasetError(f"{path}: damaged dataset ({one_line(exc)})") from None
     _check_index(path, index, len(clips))
     return SingleDataset(clips, obs, next_obs, index.astype(np.int32), attrs)
 
@@ -343,6 +359,9 @@ def read_interaction(path: Path | str) -> InteractionDataset:
         try:
             pairs = [(_read_clip(path, h5["pairs"][k]["fighter0"]), _read_clip(path, h5["pairs"][k]["fighter1"]))
                      for k in sorted(h5["pairs"])]
+            for k, (a, b) in zip(sorted(h5["pairs"]), pairs):
+                if a.n_frames != b.n_frames:
+                    raise DatasetError(f"{path}: pair {k}: fighter0 has {a.n_frames} frames, fighter1 {b.n_frames}")
             tr = h5["transitions"]
             obs = _checked(path, tr, "obs", (2, None, FULL_SIZE))
             n = obs.shape[1]
@@ -351,7 +370,7 @@ def read_interaction(path: Path | str) -> InteractionDataset:
             qpos = _checked(path, tr, "qpos", (n, 2, QPOS_SIZE))
             qvel = _checked(path, tr, "qvel", (n, 2, QVEL_SIZE))
         except KeyError as exc:
-            raise DatasetError(f"{path}: missing group {exc}") from None
+            raise DatasetError(f"{path}: damaged dataset ({one_line(exc)})") from None
     _check_index(path, index, len(pairs))
     return InteractionDataset(pairs, obs, next_self, index.astype(np.int32), qpos, qvel, attrs)
 

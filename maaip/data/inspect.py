@@ -50,13 +50,8 @@ def inspect_file(path: Path | str) -> dict[str, Any]:
     kind = _kind(path)
     if kind == "takes":
         all_takes = takes.read_takes(path)
-        clips = [c for t in all_takes for a in t.actors.values() for c in a.clips]
-        for t in all_takes:
-            for actor, a in t.actors.items():
-                for c in a.clips:
-                    if c.positions.ndim != 3 or c.positions.shape[1] != len(a.labels):
-                        raise DatasetError(f"{path}: take {t.name} actor {actor}: positions {c.positions.shape} "
-                                           f"do not match {len(a.labels)} labels")
+        # A take's actors share its clips (cut at the same frames): count recorded time once, not per actor.
+        clips = [c for t in all_takes if t.actors for c in next(iter(t.actors.values())).clips]
         return {
             "file": str(path), "kind": kind, "schema_version": takes.SCHEMA_VERSION,
             "takes": [{"name": t.name, "format": t.format, "actors": list(t.actors), "rate": t.rate_out,
@@ -73,11 +68,12 @@ def inspect_file(path: Path | str) -> dict[str, Any]:
         motion = [c for pair in duo.pairs for c in pair]
         n_clips, transitions = len(duo.pairs), duo.n_transitions
         ds = duo  # type: ignore[assignment]
+    recorded = motion if kind == "single" else [pair[0] for pair in duo.pairs]  # a pair's time once
     return {
         "file": str(path), "kind": kind, "schema_version": datasets.SCHEMA_VERSION,
         "obs_spec_hash": ds.attrs["obs_spec_hash"], "obs_spec_matches": ds.attrs["obs_spec_hash"] == FULL_SPEC.hash,
         "clips": n_clips, "rate": sorted({float(c.rate) for c in motion}),
-        "frames": int(sum(c.n_frames for c in motion)),
-        "seconds": float(sum(c.n_frames / c.rate for c in motion)), "transitions": int(transitions),
+        "frames": int(sum(c.n_frames for c in recorded)),
+        "seconds": float(sum(c.n_frames / c.rate for c in recorded)), "transitions": int(transitions),
         "fit_errors": _error_stats(motion), "maaip_version": ds.attrs.get("maaip_version"),
     }

@@ -29,7 +29,7 @@ import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.errors import MaaipError, OutputError, require_file
+from maaip.errors import MaaipError, OutputError, one_line, require_file
 
 SCHEMA = "maaip.takes"
 SCHEMA_VERSION = 1
@@ -186,7 +186,7 @@ def _dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
 
 
 def read_takes(path: Path | str) -> list[Take]:
-    """Read every take of a ``takes.h5``; a file of another kind is a MaaipError."""
+    """Read every take of a ``takes.h5``; a file of another kind, or a damaged one, is a MaaipError."""
     path = require_file(path)
     try:
         h5 = h5py.File(path, "r")
@@ -195,26 +195,39 @@ def read_takes(path: Path | str) -> list[Take]:
     with h5:
         if h5.attrs.get("schema") != SCHEMA:
             raise MaaipError(f"{path}: not a maaip takes file (schema {h5.attrs.get('schema')!r})")
-        if int(h5.attrs.get("schema_version", -1)) != SCHEMA_VERSION:
+        if str(h5.attrs.get("schema_version", -1)) != str(SCHEMA_VERSION):
             raise MaaipError(f"{path}: takes schema version {h5.attrs.get('schema_version')} is not {SCHEMA_VERSION}")
-        takes = []
-        for name, g in h5["takes"].items():
-            actors = {}
-            for actor_name in json.loads(g.attrs["actors"]):
-                a = g[actor_name]
-                clips = []
-                for clip_name in sorted(a.keys()):
-                    c = a[clip_name]
-                    clips.append(Clip(
-                        positions=c["positions"][()], t0=float(c.attrs["t0"]), rate=float(c.attrs["rate"]),
-                        orientations=c["orientations"][()] if "orientations" in c else None,
-                    ))
-                parents = json.loads(a.attrs["parents"]) if "parents" in a.attrs else None
-                actors[actor_name] = ActorTake(json.loads(a.attrs["labels"]), str(a.attrs["markerset"]), clips, parents)
-            takes.append(Take(
-                name=name, sources=json.loads(g.attrs["sources"]), sha256=json.loads(g.attrs["sha256"]),
-                format=str(g.attrs["format"]), kind=str(g.attrs["kind"]), rate_in=float(g.attrs["rate_in"]),
-                rate_out=float(g.attrs["rate_out"]), markerset=str(g.attrs["markerset"]), actors=actors,
-                report=json.loads(g.attrs["report"]),
-            ))
-        return takes
+        try:
+            return [_read_take(name, g) for name, g in h5["takes"].items()]
+        except MaaipError as exc:
+            raise MaaipError(f"{path}: {exc}") from None
+        # h5py says KeyError for a missing group or attribute, OSError for a chunk it cannot
+        # decode; json and float() say ValueError: each means a damaged (or hand-edited) file.
+        except (KeyError, OSError, ValueError, TypeError) as exc:
+            raise MaaipError(f"{path}: damaged takes file ({one_line(exc)})") from None
+
+
+def _read_take(name: str, g: h5py.Group) -> Take:
+    actors = {}
+    for actor_name in json.loads(g.attrs["actors"]):
+        a = g[actor_name]
+        labels = json.loads(a.attrs["labels"])
+        clips = []
+        for clip_name in sorted(a.keys()):
+            c = a[clip_name]
+            clip = Clip(positions=c["positions"][()], t0=float(c.attrs["t0"]), rate=float(c.attrs["rate"]),
+                        orientations=c["orientations"][()] if "orientations" in c else None)
+            where = f"take {name} actor {actor_name} {clip_name}"
+            if clip.positions.ndim != 3 or clip.positions.shape[1:] != (len(labels), 3):
+                raise MaaipError(f"{where}: positions {clip.positions.shape} do not match {len(labels)} labels")
+            if not (np.isfinite(clip.rate) and clip.rate > 0):
+                raise MaaipError(f"{where}: rate {clip.rate} is not a positive number of frames a second")
+            clips.append(clip)
+        parents = json.loads(a.attrs["parents"]) if "parents" in a.attrs else None
+        actors[actor_name] = ActorTake(labels, str(a.attrs["markerset"]), clips, parents)
+    return Take(
+        name=name, sources=json.loads(g.attrs["sources"]), sha256=json.loads(g.attrs["sha256"]),
+        format=str(g.attrs["format"]), kind=str(g.attrs["kind"]), rate_in=float(g.attrs["rate_in"]),
+        rate_out=float(g.attrs["rate_out"]), markerset=str(g.attrs["markerset"]), actors=actors,
+        report=json.loads(g.attrs["report"]),
+    )
