@@ -332,6 +332,46 @@ def test_manifest_names_and_selects_marker_actors(tmp_path: Path) -> None:
     assert take.actors["red"].clips[0].n_frames == 76  # 2.5 s at 30 Hz, both ends included
 
 
+def _markerset_toml(document: dict) -> str:
+    lines = [f"name = {json.dumps(document['name'])}", f"description = {json.dumps(document['description'])}"]
+    for m in document["marker"]:
+        lines += ["[[marker]]", f"name = {json.dumps(m['name'])}", f"body = {json.dumps(m['body'])}",
+                  f"segment = {json.dumps(m['segment'])}", f"offset = {json.dumps(m['offset'])}",
+                  f"optional = {str(m['optional']).lower()}"]
+    return "\n".join(lines) + "\n"
+
+
+def test_a_users_marker_set_travels_in_the_takes_file(tmp_path: Path) -> None:
+    """`ingest --markerset lab.toml` stored the set's name only: retarget then looked for a
+    built-in of that name and failed every take ("lab_set: not a built-in marker set"), and a
+    user's edit of a built-in set kept its name and silently got the built-in offsets."""
+    from maaip.data.markersets import load_markerset
+    from maaip.data.retarget import RetargetSettings
+    from maaip.data.retarget.pipeline import actor_targets
+
+    _synthetic_c3d(tmp_path / "spar.c3d", burst=False, seconds=2.0)
+    builtin = load_markerset("qualisys_animation").to_document()
+    renamed = dict(builtin, name="lab_set")
+    edited = dict(builtin, marker=[dict(m, offset=[v + 0.01 for v in m["offset"]]) for m in builtin["marker"]])
+    for document in (renamed, edited):
+        toml = tmp_path / "sets" / "lab.toml"
+        toml.parent.mkdir(exist_ok=True)
+        toml.write_text(_markerset_toml(document))
+        out = tmp_path / "takes.h5"
+        result = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(out), "--markerset", str(toml)])
+        assert result.exit_code == 0, result.output
+        toml.unlink()  # retarget needs the takes file only
+        (take,) = read_takes(out)
+        assert take.actors["A"].definition.to_document() == document
+        targets = actor_targets(take, "A", take.actors["A"], RetargetSettings())
+        offsets = {m["name"]: m["offset"] for m in document["marker"]}
+        np.testing.assert_allclose(targets.local, [offsets[n] for n in targets.names])
+        result = runner.invoke(app, ["retarget", str(out), "--single", str(tmp_path / "ds.h5"),
+                                     "--interaction", str(tmp_path / "duo.h5"), "--json"])
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.stdout)["interaction"]["clips"] == 1
+
+
 def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:
     _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
     (tmp_path / "out.h5").mkdir()  # a folder where the takes file goes

@@ -241,7 +241,8 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
                    if o is not None else None)
             clips.append(Clip(positions=pos, t0=float(times[0]), rate=config.rate_out, orientations=rot))
         actor_takes[a.name] = ActorTake(labels=list(a.labels), markerset=ms_name if kind == "joints"
-                                        else a.markerset_name, clips=clips, parents=par)
+                                        else a.markerset_name, clips=clips, parents=par,
+                                        definition=None if kind == "joints" else a.markerset)
 
     removed = dict(cleaning.frames_removed)
     outside = frames_in - len(timestamps) - reference

@@ -92,6 +92,13 @@ class MarkerSet:
             out.setdefault(m.segment, []).append(m.name)
         return out
 
+    def to_document(self) -> dict:
+        """The set as its TOML document (the schema above): what :func:`markerset_from_document`
+        reads back, so a takes file can carry the set it was ingested with."""
+        return {"name": self.name, "description": self.description,
+                "marker": [{"name": m.name, "body": m.body, "segment": m.segment, "offset": list(m.offset),
+                            "optional": m.optional} for m in self.markers]}
+
 
 def _parse(data: dict, source: str) -> MarkerSet:
     """Validate a parsed TOML document; every problem names ``source``."""
@@ -133,6 +140,11 @@ def _parse(data: dict, source: str) -> MarkerSet:
             raise MaaipError(f"{where}: 'optional' must be true or false")
         markers.append(MarkerDef(mname, body, segment, (float(offset[0]), float(offset[1]), float(offset[2])), optional))
     return MarkerSet(name, description, tuple(markers))
+
+
+def markerset_from_document(data: dict, source: str) -> MarkerSet:
+    """A set from its parsed TOML (or :meth:`MarkerSet.to_document`) document; every problem names ``source``."""
+    return _parse(data, source)
 
 
 def _load_file(path: Path) -> MarkerSet:

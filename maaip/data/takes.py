@@ -29,6 +29,7 @@ import h5py
 import numpy as np
 
 from maaip import __version__
+from maaip.data.markersets import MarkerSet, markerset_from_document
 from maaip.errors import MaaipError, OutputError, one_line, require_file
 
 SCHEMA = "maaip.takes"
@@ -58,6 +59,9 @@ class ActorTake:
     markerset: str
     clips: list[Clip]
     parents: list[int] | None = None  # joints only
+    # Marker actors: the set they were ingested with. A user's TOML travels in the takes file,
+    # so retarget needs neither the file nor its path, and uses the offsets that were detected.
+    definition: MarkerSet | None = None
 
 
 @dataclass
@@ -170,6 +174,8 @@ def write_takes(path: Path | str, takes: list[Take], settings: dict[str, Any] | 
                 a.attrs["markerset"] = actor.markerset
                 if actor.parents is not None:
                     a.attrs["parents"] = json.dumps(actor.parents)
+                if actor.definition is not None:
+                    a.attrs["markerset_definition"] = json.dumps(actor.definition.to_document())
                 for k, clip in enumerate(actor.clips):
                     c = a.create_group(f"clip_{k:03d}")
                     c.attrs["t0"] = float(clip.t0)
@@ -224,7 +230,10 @@ def _read_take(name: str, g: h5py.Group) -> Take:
                 raise MaaipError(f"{where}: rate {clip.rate} is not a positive number of frames a second")
             clips.append(clip)
         parents = json.loads(a.attrs["parents"]) if "parents" in a.attrs else None
-        actors[actor_name] = ActorTake(labels, str(a.attrs["markerset"]), clips, parents)
+        definition = (markerset_from_document(json.loads(a.attrs["markerset_definition"]),
+                                              f"take {name} actor {actor_name}")
+                      if "markerset_definition" in a.attrs else None)  # files before it: the set's name only
+        actors[actor_name] = ActorTake(labels, str(a.attrs["markerset"]), clips, parents, definition)
     return Take(
         name=name, sources=json.loads(g.attrs["sources"]), sha256=json.loads(g.attrs["sha256"]),
         format=str(g.attrs["format"]), kind=str(g.attrs["kind"]), rate_in=float(g.attrs["rate_in"]),

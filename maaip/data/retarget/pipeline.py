@@ -158,7 +158,7 @@ def actor_targets(take: Take, actor_name: str, actor: ActorTake, settings: Retar
                                 "so nothing says where they sit on the humanoid; ingest it with --markerset "
                                 "FILE.toml (schema in maaip/data/markersets.py)")
         try:
-            mset = load_markerset(actor.markerset or take.markerset)
+            mset = actor.definition or load_markerset(actor.markerset or take.markerset)
         except MaaipError as exc:
             raise RetargetError(f"{where}: {exc}") from None
         canon = {m.name.lower(): m for m in mset.markers}
