@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -370,6 +371,50 @@ def test_a_users_marker_set_travels_in_the_takes_file(tmp_path: Path) -> None:
                                      "--interaction", str(tmp_path / "duo.h5"), "--json"])
         assert result.exit_code == 0, result.output
         assert json.loads(result.stdout)["interaction"]["clips"] == 1
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed Ctrl-C
+def test_a_stop_signal_during_a_write_never_renames_it_into_place(tmp_path: Path) -> None:
+    """Ctrl-C often lands while h5py runs a weakref callback, where Python swallows the
+    KeyboardInterrupt ("Exception ignored in ..."): ingest went on, replaced the user's takes
+    file and exited 0. And `kill` (SIGTERM) ended the process on the spot, leaving the
+    temporary file beside the output."""
+    import signal
+    import subprocess
+    import sys
+    import weakref
+
+    from maaip.data.takes import atomic_path
+
+    target = tmp_path / "takes.h5"
+    target.write_text("the user's file")
+
+    class Anything:
+        pass
+
+    thing = Anything()
+
+    def callback(ref: object) -> None:  # the signal's handler runs here, and its exception is dropped
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(10_000))
+
+    ref = weakref.ref(thing, callback)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half a new file")
+            del thing
+    assert ref() is None and target.read_text() == "the user's file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["takes.h5"]
+
+    script = ("import sys, time\nfrom maaip.data.takes import atomic_path\n"
+              f"with atomic_path({str(target)!r}) as tmp:\n"
+              "    tmp.write_text('half a new file'); print('writing', flush=True); time.sleep(60)\n")
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "writing"
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(timeout=30) == 128 + signal.SIGTERM
+    assert target.read_text() == "the user's file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["takes.h5"]
 
 
 def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -125,13 +126,53 @@ def give_default_mode(path: Path) -> None:
     os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~umask)
 
 
+#: SIGINT / SIGTERM received since the outermost :func:`atomic_path` block began.
+_stop_signals: list[int] = []
+
+
+def _stop(signum: int) -> BaseException:
+    """What a stop signal raises: Ctrl-C as Python would, ``kill`` as exit 143 (so ``finally``
+    blocks run and no temporary file is left; by default it ends the process on the spot)."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else SystemExit(128 + signum)
+
+
+def _on_stop_signal(signum: int, frame: object) -> None:
+    _stop_signals.append(signum)
+    raise _stop(signum)
+
+
+@contextmanager
+def _stop_signals_noted() -> Iterator[None]:
+    """Route SIGINT / SIGTERM through :func:`_on_stop_signal` while the block runs, unless someone
+    else handles them (the trainer stops after its iteration) or an outer block does. Main thread only."""
+    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
+    previous = {}
+    try:
+        for signum, default in defaults.items():
+            if signal.getsignal(signum) is default:
+                previous[signum] = signal.signal(signum, _on_stop_signal)
+    except ValueError:  # not the main thread
+        pass
+    if previous:
+        _stop_signals.clear()
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if previous:
+            _stop_signals.clear()
+
+
 @contextmanager
 def atomic_path(target: Path | str) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
     On any exception the temporary file is removed and ``target`` is left untouched; a path
     that cannot be written (a file where its folder should be, a folder at ``target``) is an
-    :class:`~maaip.errors.OutputError`.
+    :class:`~maaip.errors.OutputError`. A Ctrl-C or ``kill`` while the block runs never ends in a
+    rename: Python drops an exception raised inside a weakref callback ("Exception ignored in"),
+    where h5py often is when the signal comes, so the write went on and replaced the user's file.
     """
     target = Path(target)
     make_folder(target.parent)
@@ -143,7 +184,10 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
     tmp = Path(tmp_name)
     give_default_mode(tmp)
     try:
-        yield tmp
+        with _stop_signals_noted():
+            yield tmp
+            if _stop_signals:  # a signal came, and its exception was swallowed
+                raise _stop(_stop_signals[-1])
         try:
             os.replace(tmp, target)
         except OSError as exc:  # e.g. a folder already at ``target``
