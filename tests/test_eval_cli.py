@@ -84,9 +84,13 @@ def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
          "a run folder has no clips (--clip picks one of a ds.h5 or duo.h5)"),  # it was ignored
         (["render", str(datasets["duo"]), "--frames", "0", "-o", str(tmp_path / "a.mp4")],
          "--frames must be at least 1, got 0"),  # it used to render one frame anyway
-        (["render", str(datasets["duo"]), "--fps", "0", "-o", str(tmp_path / "a.mp4")], "--fps must be positive"),
+        (["render", str(datasets["duo"]), "--fps", "0", "-o", str(tmp_path / "a.mp4")], "--fps must be a positive number"),
+        (["render", str(datasets["duo"]), "--fps", "inf", "-o", str(tmp_path / "a.mp4")],
+         "--fps must be a positive number, got inf"),  # an OverflowError traceback
         (["render", str(datasets["duo"]), "--width", "0", "-o", str(tmp_path / "a.mp4")],
-         "frame size must be even and at least 16 x 16, got 0 x 480"),
+         "frame size must be even, at least 16 x 16 and at most 8192 x 8192, got 0 x 480"),
+        (["render", str(datasets["duo"]), "--width", "16384", "--height", "16384", "-o", str(tmp_path / "a.mp4")],
+         "got 16384 x 16384"),  # mujoco.FatalError: Offscreen framebuffer is not complete
     ]
     for args, message in cases:
         result = runner.invoke(app, args)
@@ -94,6 +98,20 @@ def test_render_errors_are_one_line_exit_2(datasets, tmp_path) -> None:
         assert message in " ".join(result.stderr.split()), result.stderr
         assert "Traceback" not in result.output and "Warning" not in result.output, result.output
     assert not (tmp_path / "a.mp4").exists()
+
+
+def test_png_frames_never_replace_the_folder_the_command_runs_in(datasets, tmp_path, monkeypatch) -> None:
+    """`render -o .` in an empty folder moved that folder into a hidden one beside it (a
+    traceback: "Device or resource busy"), and `-o ../sub/` from inside sub moved sub away and
+    left its temporary folder behind."""
+    here = tmp_path / "work" / "sub"
+    here.mkdir(parents=True)
+    monkeypatch.chdir(here)
+    for output in (".", "../sub/", ".."):
+        result = runner.invoke(app, ["render", str(datasets["ds"]), "-o", output, "--frames", "2",
+                                     "--width", "32", "--height", "32"])
+        assert result.exit_code == 2 and "is the folder this command runs in" in result.stderr, result.output
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == ["work", "work/sub"]
 
 
 def test_export_bvh_of_either_fighter_recovers_its_joints(datasets, tmp_path) -> None:

@@ -153,10 +153,15 @@ def _gl_context(width: int, height: int):  # noqa: ANN202  (a backend-specific c
     return context
 
 
+#: Largest frame side: 8K video (7680 x 4320) fits; OpenGL drivers refuse framebuffers from about 16384.
+MAX_FRAME_SIDE = 8192
+
+
 def check_frame_size(width: int, height: int) -> None:
-    """Frames must be even-sized (yuv420p video) and at least 16 x 16."""
-    if width < 16 or height < 16 or width % 2 or height % 2:
-        raise RenderError(f"frame size must be even and at least 16 x 16, got {width} x {height}")
+    """Frames must be even-sized (yuv420p video), at least 16 x 16 and at most ``MAX_FRAME_SIDE`` a side."""
+    if width < 16 or height < 16 or width % 2 or height % 2 or max(width, height) > MAX_FRAME_SIDE:
+        raise RenderError(f"frame size must be even, at least 16 x 16 and at most {MAX_FRAME_SIDE} x "
+                          f"{MAX_FRAME_SIDE}, got {width} x {height}")
 
 
 class OffscreenRenderer:
@@ -311,6 +316,10 @@ def _refuse_replacing_other_files(output: Path) -> None:
     the user's (``-o runs/demo``), and replacing it would delete what it holds."""
     if not output.is_dir():
         return
+    here = Path.cwd().resolve()
+    if output.resolve() == here or output.resolve() in here.parents:
+        raise RenderError(f"{output}: is the folder this command runs in (or holds it), which the frames "
+                          "would replace; nothing written (give a new folder)")
     others = sorted(p.name for p in output.iterdir() if not (p.is_file() and _FRAME_FILE.fullmatch(p.name)))
     if others:
         raise RenderError(f"{output}: is a folder that holds other files than rendered frames ({others[0]}"
@@ -320,6 +329,7 @@ def _refuse_replacing_other_files(output: Path) -> None:
 def _write_png_dir(frames: Iterable[np.ndarray], output: Path) -> None:
     import imageio.v3 as iio
 
+    output = Path(os.path.abspath(output))  # "-o ../sub/" named its temporary folder after "" and ".."
     if output.exists() and not output.is_dir():
         raise RenderError(f"{output}: exists and is not a directory")
     _refuse_replacing_other_files(output)
@@ -416,8 +426,8 @@ def render_source(
     check_frame_size(width, height)
     if max_frames is not None and max_frames < 1:
         raise RenderError(f"--frames must be at least 1, got {max_frames}")
-    if fps is not None and not fps > 0:
-        raise RenderError(f"--fps must be positive, got {fps:g}")
+    if fps is not None and not (np.isfinite(fps) and fps > 0):
+        raise RenderError(f"--fps must be a positive number, got {fps:g}")
     if source.is_dir():
         if clip is not None:
             raise RenderError(f"{source}: a run folder has no clips (--clip picks one of a ds.h5 or duo.h5); "
