@@ -138,6 +138,27 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2, 3]
     assert load_policy(run_dir).iteration == 4
 
+    # config.toml edited by hand was ignored on --resume, then overwritten with the checkpoint's settings.
+    unedited = (run_dir / "config.toml").read_text()
+    for edit, message in ((unedited.replace("iterations = 4", "iterations = 6"),
+                           "run.iterations = 6 (the checkpoint's: 4); a resumed run keeps its checkpoint's settings"),
+                          (unedited.replace("[policy]", "[policy"), "config.toml: invalid TOML")):
+        (run_dir / "config.toml").write_text(edit)
+        refused = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "5"])
+        assert refused.exit_code == 2 and message in " ".join(refused.stderr.split()), refused.output
+        assert (run_dir / "config.toml").read_text() == edit and load_policy(run_dir).iteration == 4
+    (run_dir / "config.toml").write_text(unedited)
+
+    # A run stopped before its first checkpoint: a new one into its folder appended to its metrics.csv.
+    (run_dir / "checkpoints" / "last.pt").unlink()
+    metrics_before = (run_dir / "metrics.csv").read_text()
+    fresh = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), "--config",
+                                     str(config_path), "--out", str(run_dir)])
+    assert fresh.exit_code == 2, fresh.output
+    assert (f"{run_dir}: holds config.toml, metrics.csv, checkpoints, tb of another run"
+            in " ".join(fresh.stderr.split()))
+    assert (run_dir / "metrics.csv").read_text() == metrics_before
+
 
 def _params(trainer: Trainer) -> list[torch.Tensor]:
     modules = [trainer.policy, trainer.value, *trainer.discs, trainer.obs_normalizer, trainer.value_normalizer]

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint, require_trained_datasets
-from maaip.rl.config import TrainConfig, load_toml, preset
+from maaip.rl.config import ConfigError, TrainConfig, load_toml, preset, to_dict
 from maaip.rl.demos import DemonstrationError, Demonstrations, load_demonstrations
 from maaip.rl.trainer import Trainer, TrainError, TrainSummary, resolve_resume
 
@@ -61,6 +61,32 @@ def resolve_config(opts: TrainOptions) -> TrainConfig:
     return replace(config, run=run, reward=reward, disc=disc).validate()
 
 
+#: What a run folder holds besides its checkpoints' last.pt (written by the Trainer).
+RUN_FILES = ("config.toml", "metrics.csv", "checkpoints", "tb")
+
+
+def refuse_edited_config(run_dir: Path, saved: TrainConfig, used: TrainConfig) -> None:
+    """A resumed run trains on its checkpoint's settings (``saved``, with ``--iterations`` /
+    ``--device`` applied: ``used``); its config.toml edited by hand was ignored without a word,
+    then overwritten with them. An edit, or a file that no longer parses, is an error."""
+    path = run_dir / "config.toml"
+    if not path.is_file():
+        return
+    keep = "a resumed run keeps its checkpoint's settings; put config.toml back as it was, or start a new run"
+    try:
+        on_disk = to_dict(load_toml(path, base=saved))
+    except ConfigError as exc:
+        raise TrainError(f"{exc} ({keep} with --config)") from None
+    before, after = to_dict(saved), to_dict(used)
+    edited = [f"{section}.{key} = {value!r} (the checkpoint's: {before[section][key]!r})"
+              for section, values in on_disk.items() for key, value in values.items()
+              if value not in (before[section][key], after[section][key])]
+    if edited:
+        hint = " (--iterations N sets the new total)" if any(e.startswith("run.iterations") for e in edited) else ""
+        raise TrainError(f"{path}: edited since the checkpoint: {'; '.join(edited)}; {keep} with --config "
+                         f"{path}{hint}; nothing changed")
+
+
 def interaction_paths(opts: TrainOptions) -> list[str]:
     per_fighter = [opts.interaction_0, opts.interaction_1]
     if any(per_fighter):
@@ -97,7 +123,9 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
             run = replace(run, iterations=opts.iterations)
         if opts.device is not None:
             run = replace(run, device=opts.device)
-        config = replace(config, run=run).validate()
+        used = replace(config, run=run).validate()
+        refuse_edited_config(run_dir, config, used)
+        config = used
         sources = state.get("sources") or {}
         single = opts.single or sources.get("single")
         inter = interaction_paths(opts) if (opts.interaction or opts.interaction_0) else sources.get("interaction")
@@ -113,6 +141,12 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
     run_dir = Path(opts.out) if opts.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     if (checkpoint_dir(run_dir) / "last.pt").exists():
         raise TrainError(f"{run_dir}: already holds a run; use --resume {run_dir} or another --out")
+    # A run stopped before its first checkpoint leaves these; training into them appended a second
+    # history to metrics.csv and left the old run's snapshots beside the new one's.
+    stale = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if stale:
+        raise TrainError(f"{run_dir}: holds {', '.join(stale)} of another run (one that stopped before its "
+                         "first checkpoint, or files of yours); nothing written: remove them or give another --out")
     demos = load_demonstrations(opts.single, interaction_paths(opts))
     return Trainer(config, demos, run_dir, progress=progress)
 
