@@ -356,17 +356,25 @@ def _print_imitation(report, run: str) -> None:
     console.print(engagement)
 
 
-def _print_results(results: list, columns: list[tuple[str, str]], title: str, caption: str | None = None) -> None:
-    """One row per run; each cell holds fighter 0's and fighter 1's values, so 80 columns suffice."""
+def _figure(value: float | int) -> str:
+    """A table figure: about four significant digits (1659 N, 137.7 N, 0.35), so a row of
+    fighter pairs fits 80 columns when damages run into the thousands."""
+    if not isinstance(value, float):
+        return str(value)
+    return f"{value:.2f}" if abs(value) < 100 else f"{value:.1f}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def _print_results(results: list, labels: list[str], columns: list[tuple[str, str]], title: str,
+                   caption: str | None = None) -> None:
+    """One row per run (``labels``: the runs' names, told apart); each cell holds fighter 0's and
+    fighter 1's values, so 80 columns suffice."""
     table = Table(title=title, caption=caption, box=box.SIMPLE_HEAD, pad_edge=False)
-    table.add_column("run", overflow="fold")
+    table.add_column("run", overflow="fold", min_width=min(max(map(len, labels)), 12))  # never squeezed away
     table.add_column("control", no_wrap=True)
     for _, header in columns:
         table.add_column(f"{header}\nf0 / f1", justify="right", no_wrap=True)
-    for r in results:
-        cells = [" / ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in getattr(r, key))
-                 for key, _ in columns]
-        table.add_row(Path(r.run).name or r.run, r.control, *cells)
+    for r, label in zip(results, labels):
+        table.add_row(label, r.control, *(" / ".join(map(_figure, getattr(r, key))) for key, _ in columns))
     console.print(table)
 
 
@@ -391,29 +399,31 @@ OnFall = Annotated[str, typer.Option(
 
 def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, as_json: bool, heading: bool,
               starts_from: Optional[str], on_fall: str, separation: Optional[str]) -> None:
+    from maaip.data.takes import check_writable
     from maaip.eval.reports import (Starts, compare_pooled, compare_to_imitation, evaluate_runs, parse_separation,
-                                    write_damage_report, write_heading_report)
+                                    report_document, run_labels, write_damage_report, write_heading_report)
 
     try:
+        check_writable(out, folder=True)  # before minutes of evaluation, not after
         placement = parse_separation(separation) if separation else None
         starts = Starts.from_interaction(starts_from) if starts_from else None
         results = evaluate_runs(runs, episodes=episodes, length=length, seed=seed, heading=heading, starts=starts,
                                 on_fall=on_fall, separation=placement)
-        files = (write_heading_report if heading else write_damage_report)(results, out)
         comparisons = [] if heading else compare_to_imitation(results)
         pooled = [] if heading else compare_pooled(results)
+        document = report_document(results, comparisons, pooled)
+        files = (write_heading_report if heading else write_damage_report)(results, out, document)
     except MaaipError as exc:
         fail(str(exc))
     if as_json:
-        extra = {"comparisons": [c.to_dict() for c in comparisons]} if comparisons else {}
-        if pooled:
-            extra["pooled"] = [c.to_dict() for c in pooled]
-        typer.echo(json.dumps({"runs": [r.to_dict() for r in results], **extra}))
+        typer.echo(json.dumps(document))
         return
     falls = "falls: how often the fighter fell " + (
         "(each restarts the scene)" if on_fall == "restart" else "(a fall ends the episode)")
+    labels = run_labels(results)
+    label_of = {r.run: label for r, label in zip(results, labels)}
     if heading:
-        _print_results(results, [("heading_return", "return"), ("falls", "falls")],
+        _print_results(results, labels, [("heading_return", "return"), ("falls", "falls")],
                        f"Average normalised heading return ({episodes} episodes x {length} steps "
                        f"from {results[0].starts})", caption=falls)
         for r in results:
@@ -421,14 +431,14 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                 say("note", f"{r.run} was trained with control {r.control!r}, not on the heading task: its policy "
                             "never sees the target, so its return is a baseline, not a result")
     else:
-        _print_results(results, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
+        _print_results(results, labels, [("received", "recv"), ("dealt", "dealt"), ("hands_share", "hands"),
                                  ("episodes_hit", "hit"), ("falls", "falls")],
                        f"Mean cumulative damage in N ({episodes} episodes x {length} steps "
                        f"from {results[0].starts})",
                        caption="hands: share of the damage dealt by the hands (punches)\n"
                                "hit: episodes in which the fighter received any damage\n" + falls)
-    for r in results:  # the heading task should keep the interaction: how far apart they went shows it
-        console.print(f"{Path(r.run).name or r.run}: fighters {r.distance_m:.2f} m apart on average, "
+    for r, label in zip(results, labels):  # the heading task should keep the interaction: how far apart shows it
+        console.print(f"{label}: fighters {r.distance_m:.2f} m apart on average, "
                       f"{r.closest_m:.2f} m at the closest; bouts of {r.bout_steps:.0f} steps", highlight=False)
     if comparisons:
         baselines = list(dict.fromkeys(c.baseline_run for c in comparisons))
@@ -438,8 +448,8 @@ def _evaluate(runs: list[str], episodes: int, length: int, seed: int, out: str, 
                       highlight=False)
         for c in comparisons:
             ceiling = "" if c.ceiling is None else f"; a run never hit: {c.ceiling:.3f}"
-            against = f" vs {Path(c.baseline_run).name or c.baseline_run}" if len(baselines) > 1 else ""
-            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({Path(c.run).name or c.run}{against}, "
+            against = f" vs {label_of[c.baseline_run]}" if len(baselines) > 1 else ""
+            console.print(f"  {'yes' if c.held else 'no '}  {c.describe()}  ({label_of[c.run]}{against}, "
                           f"P {c.p:.3f}{ceiling})", highlight=False)
     if pooled:
         console.print("pooled over training samples (the runs of one control reward and recipe against the "

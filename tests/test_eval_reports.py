@@ -57,6 +57,28 @@ def test_damage_report_is_seeded_consistent_and_written_four_ways(runs, tmp_path
     for suffix in ("csv", "md", "json", "png"):
         assert (tmp_path / f"damage.{suffix}").stat().st_size > 0
     assert "none" in (tmp_path / "damage.md").read_text()
+    # The file is the report --json prints (it held the table's rows: no "runs", episodes or length).
+    assert json.loads((tmp_path / "damage.json").read_text()) == report
+
+
+def test_the_printed_table_tells_runs_apart_in_80_columns(tmp_path, monkeypatch) -> None:
+    """Two runs both called "run" (a/run, b/run) read "run" twice, and at 80 columns damages in
+    the thousands squeezed the run column away and cut the falls to "f0 / …"."""
+    import maaip.eval.reports as reports
+    from test_bench_damage import result
+
+    heavy = np.array([[1659.4, 1676.0], [1234.5, 987.6]])
+    results = [result("none", heavy), result("damage-max", heavy * 2)]
+    for r, folder in zip(results, ("a/run", "b/run")):
+        r.run = str(tmp_path / folder)
+    monkeypatch.setattr(reports, "evaluate_runs", lambda runs, **kwargs: results)
+    out = runner.invoke(app, ["report", "damage", "a/run", "b/run", "--out", str(tmp_path / "rep")],
+                        env={"COLUMNS": "80"})
+    assert out.exit_code == 0, out.output
+    rows = [line.split() for line in out.stdout.splitlines() if line.split()[:1] in (["a/run"], ["b/run"])]
+    assert [row[:2] for row in rows] == [["a/run", "none"], ["b/run", "damage-max"]]
+    assert rows[0][2:5] == ["1447", "/", "1332"] and "…" not in out.stdout
+    assert "a/run: fighters 2.00 m apart" in out.stdout
 
 
 def test_episodes_start_from_the_interaction_datasets_paired_states(runs) -> None:

@@ -95,15 +95,15 @@ def cannot_write(target: Path, exc: OSError, folder: bool = False) -> OutputErro
     return OutputError(f"{target}: cannot write ({exc.strerror or exc})")
 
 
-def check_writable(target: Path | str) -> None:
-    """Refuse, before any work, a ``target`` file that cannot be written: a folder stands there,
-    or a file stands where one of its folders should (:class:`OutputError`, as :func:`atomic_path`
-    would say at the end)."""
+def check_writable(target: Path | str, folder: bool = False) -> None:
+    """Refuse, before any work, a ``target`` file (or ``folder``) that cannot be written: a folder
+    (a file) stands there, or a file stands where one of its folders should (:class:`OutputError`,
+    as :func:`atomic_path` or :func:`make_folder` would say at the end)."""
     target = Path(target)
     for parent in (target, *target.parents):
         if parent.exists():
-            if parent.is_dir() if parent == target else not parent.is_dir():
-                raise cannot_write(target, OSError())
+            if parent.is_dir() != folder if parent == target else not parent.is_dir():
+                raise cannot_write(target, OSError(), folder=folder)
             return
 
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -540,16 +540,45 @@ def compare_pooled(results: list[RunResult]) -> list[PooledComparison]:
     return out
 
 
-def write_damage_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
+def report_document(results: list[RunResult], comparisons: Sequence[Comparison] = (),
+                    pooled: Sequence[PooledComparison] = ()) -> dict[str, Any]:
+    """What ``report damage|heading --json`` prints and ``damage.json`` / ``heading.json`` hold:
+    ``{"runs": [...], "comparisons": [...], "pooled": [...]}`` (the last two where there are any)."""
+    document: dict[str, Any] = {"runs": [r.to_dict() for r in results]}
+    if comparisons:
+        document["comparisons"] = [c.to_dict() for c in comparisons]
+    if pooled:
+        document["pooled"] = [c.to_dict() for c in pooled]
+    return document
+
+
+def run_labels(results: list[RunResult]) -> list[str]:
+    """Each run's shortest trailing part of its path that no other run shares (``a/run``,
+    ``b/run``), for tables and charts: the folder's name alone read "run" twice."""
+    parts = [Path(r.run).parts or (r.run,) for r in results]
+    labels = []
+    for mine in parts:
+        for k in range(1, len(mine) + 1):
+            label = "/".join(mine[-k:])
+            if sum("/".join(other[-k:]) == label for other in parts) == 1 or k == len(mine):
+                break
+        labels.append(label)
+    return labels
+
+
+def write_damage_report(results: list[RunResult], out_dir: Path | str,
+                        document: dict[str, Any] | None = None) -> TableFiles:
+    """damage.{csv,md,json,png} and damage_episodes.csv; the JSON is ``document`` (default:
+    :func:`report_document` of the results)."""
     rows = [{"run": r.run, "control": r.control, "received": r.received, "received_std": r.received_std,
              "dealt": r.dealt, "dealt_std": r.dealt_std, "dealt_by_hands": r.dealt_by_hands,
-             "falls": [float(x) for x in r.falls],
-             "episodes_hit": [float(x) for x in r.episodes_hit], "distance_m": r.distance_m,
+             "falls": list(r.falls), "episodes_hit": list(r.episodes_hit), "distance_m": r.distance_m,
              "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
     r0 = results[0]
     files = write_table(rows, out_dir, "damage", f"Mean damage received (N), {r0.episodes} episodes x {r0.length} "
                         f"steps from {r0.starts} ({r0.episode_rule})", chart="received", error="received_std",
-                        label="control", ylabel="damage received (N)")
+                        label="run", ylabel="damage received (N)",
+                        document=report_document(results) if document is None else document)
     episodes = Path(out_dir) / "damage_episodes.csv"
     with atomic_path(episodes) as tmp:
         tmp.write_text(damage_episodes_csv(results))
@@ -570,14 +599,17 @@ def damage_episodes_csv(results: list[RunResult]) -> str:
     return out.getvalue()
 
 
-def write_heading_report(results: list[RunResult], out_dir: Path | str) -> TableFiles:
+def write_heading_report(results: list[RunResult], out_dir: Path | str,
+                         document: dict[str, Any] | None = None) -> TableFiles:
+    """heading.{csv,md,json,png}; the JSON is ``document`` (default: :func:`report_document`)."""
     rows = [{"run": r.run, "control": r.control, "heading_return": r.heading_return or [],
-             "heading_return_std": r.heading_return_std or [], "falls": [float(x) for x in r.falls],
+             "heading_return_std": r.heading_return_std or [], "falls": list(r.falls),
              "distance_m": r.distance_m, "closest_m": r.closest_m, "bout_steps": r.bout_steps} for r in results]
     r0 = results[0]
     return write_table(rows, out_dir, "heading", f"Average normalised heading return, {r0.episodes} episodes x "
                        f"{r0.length} steps from {r0.starts} ({r0.episode_rule})", chart="heading_return",
-                       error="heading_return_std", label="control", ylabel="normalised return")
+                       error="heading_return_std", label="run", ylabel="normalised return",
+                       document=report_document(results) if document is None else document)
 
 
 def policy_actor(policy: TrainedPolicy) -> Callable[[np.ndarray], np.ndarray]:

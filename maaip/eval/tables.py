@@ -171,10 +171,12 @@ def write_table(
     label: str | None = None,
     ylabel: str = "",
     digits: int = 2,
+    document: dict[str, Any] | None = None,
 ) -> TableFiles:
     """Write ``stem``.csv, .md, .json and (when there is a list column) .png under ``out_dir``, each atomically.
 
-    ``chart`` defaults to the first per-fighter list column; no list column, no chart.
+    ``chart`` defaults to the first per-fighter list column; no list column, no chart. ``document``
+    is the .json's content where a report has one of its own (the rows under "title" / "rows" otherwise).
     """
     _check_rows(rows)
     out_dir = Path(out_dir)
@@ -183,7 +185,8 @@ def write_table(
     files = TableFiles(out_dir / f"{stem}.csv", out_dir / f"{stem}.md", out_dir / f"{stem}.json",
                        out_dir / f"{stem}.png" if chart is not None else None)
     for path, text in ((files.csv, to_csv(rows)), (files.markdown, to_markdown(rows, title, digits)),
-                       (files.json, to_json(rows, title))):
+                       (files.json, to_json(rows, title) if document is None
+                        else json.dumps(document, indent=2) + "\n")):
         with atomic_path(path) as tmp:
             tmp.write_text(text)
     if files.png is not None and chart is not None:
