@@ -149,6 +149,19 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
         assert (run_dir / "config.toml").read_text() == edit and load_policy(run_dir).iteration == 4
     (run_dir / "config.toml").write_text(unedited)
 
+    # A last.pt cut short names the newest snapshot, and --resume goes on from a snapshot (it took
+    # the file for a run folder: "iter_000002.pt: cannot write: it is a file, not a folder").
+    with open(run_dir / "checkpoints" / "last.pt", "r+b") as handle:
+        handle.truncate(4096)
+    snapshot = run_dir / "checkpoints" / "iter_000004.pt"
+    cut = CliRunner().invoke(app, ["train", "--resume", str(run_dir), "--iterations", "5"])
+    assert cut.exit_code == 2 and f"maaip train --resume {snapshot} goes on from it" in " ".join(cut.stderr.split())
+    back = CliRunner().invoke(app, ["train", "--resume", str(run_dir / "checkpoints" / "iter_000002.pt"),
+                                    "--iterations", "5"])
+    assert back.exit_code == 0 and "5 iterations (done)" in back.output, back.output
+    assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2, 3, 4]
+    assert load_policy(run_dir).iteration == 5
+
     # A run stopped before its first checkpoint: a new one into its folder appended to its metrics.csv.
     (run_dir / "checkpoints" / "last.pt").unlink()
     metrics_before = (run_dir / "metrics.csv").read_text()

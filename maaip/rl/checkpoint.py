@@ -100,7 +100,8 @@ def _unreadable(path: Path, exc: Exception) -> str:
     size = path.stat().st_size
     if head.startswith(b"PK\x03\x04"):  # torch's zip container, cut short or damaged
         snapshots = sorted(path.parent.glob("iter_*.pt"))
-        fallback = f"; its newest snapshot {snapshots[-1]} may still load" if snapshots else ""
+        fallback = (f"; its newest snapshot {snapshots[-1]} may still load (maaip train --resume "
+                    f"{snapshots[-1]} goes on from it)") if snapshots else ""
         return f"the checkpoint is truncated or corrupt ({size} bytes; a copy cut short?){fallback}"
     if head.startswith(b"\x89HDF"):
         return "an HDF5 file (a dataset?), not a checkpoint (give a run folder or its checkpoints/*.pt)"

@@ -65,10 +65,11 @@ def resolve_config(opts: TrainOptions) -> TrainConfig:
 RUN_FILES = ("config.toml", "metrics.csv", "checkpoints", "tb")
 
 
-def refuse_edited_config(run_dir: Path, saved: TrainConfig, used: TrainConfig) -> None:
+def refuse_edited_config(run_dir: Path, saved: TrainConfig, used: TrainConfig, snapshot: bool = False) -> None:
     """A resumed run trains on its checkpoint's settings (``saved``, with ``--iterations`` /
     ``--device`` applied: ``used``); its config.toml edited by hand was ignored without a word,
-    then overwritten with them. An edit, or a file that no longer parses, is an error."""
+    then overwritten with them. An edit, or a file that no longer parses, is an error. From a
+    ``snapshot``, the file may hold a later total of iterations (a resume after it)."""
     path = run_dir / "config.toml"
     if not path.is_file():
         return
@@ -80,7 +81,8 @@ def refuse_edited_config(run_dir: Path, saved: TrainConfig, used: TrainConfig) -
     before, after = to_dict(saved), to_dict(used)
     edited = [f"{section}.{key} = {value!r} (the checkpoint's: {before[section][key]!r})"
               for section, values in on_disk.items() for key, value in values.items()
-              if value not in (before[section][key], after[section][key])]
+              if value not in (before[section][key], after[section][key])
+              and not (snapshot and (section, key) == ("run", "iterations"))]
     if edited:
         hint = " (--iterations N sets the new total)" if any(e.startswith("run.iterations") for e in edited) else ""
         raise TrainError(f"{path}: edited since the checkpoint: {'; '.join(edited)}; {keep} with --config "
@@ -102,7 +104,12 @@ def interaction_paths(opts: TrainOptions) -> list[str]:
 
 def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = None) -> Trainer:
     if opts.resume:
-        run_dir = Path(opts.resume)
+        resume = Path(opts.resume)
+        run_dir = resume
+        if resume.is_file():  # a snapshot: the run goes on from it (last.pt cut short, or a step back)
+            if resume.parent.name != "checkpoints":
+                raise TrainError(f"{resume}: --resume takes a run folder, or a snapshot in its checkpoints/ folder")
+            run_dir = resume.parent.parent
         # A resumed run keeps its config.toml: a flag that would change it is refused, not ignored.
         fixed = {"--config": opts.config, "--preset": opts.preset, "--control": opts.control, "--out": opts.out,
                  "--seed": opts.seed, "--disc-loss": opts.disc_loss, "--envs": opts.envs, "--bf16": opts.bf16}
@@ -111,7 +118,7 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
             raise TrainError(f"{', '.join(given)} with --resume {run_dir}: a resumed run keeps the settings in its "
                              "config.toml (only --iterations, --device and the dataset paths may change); "
                              "start a new run with --out for other settings")
-        config, state = resolve_resume(run_dir)
+        config, state = resolve_resume(resume)
         run = config.run
         done = int(state["iteration"])
         if opts.iterations is not None and opts.iterations <= done:
@@ -124,7 +131,7 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
         if opts.device is not None:
             run = replace(run, device=opts.device)
         used = replace(config, run=run).validate()
-        refuse_edited_config(run_dir, config, used)
+        refuse_edited_config(run_dir, config, used, snapshot=resume.is_file())
         config = used
         sources = state.get("sources") or {}
         single = opts.single or sources.get("single")

@@ -602,7 +602,7 @@ class Trainer:
 
 
 def resolve_resume(run_dir: Path | str) -> tuple[TrainConfig, dict]:
-    """The config and state of a run folder's last checkpoint."""
+    """The config and state of a run folder's last checkpoint (or of a checkpoint file, a snapshot)."""
     from maaip.rl.checkpoint import load_checkpoint
 
     state = load_checkpoint(run_dir)
