@@ -356,9 +356,11 @@ def test_heading_report_scores_in_unit_range(runs, tmp_path) -> None:
     header, row = (tmp_path / "heading.csv").read_text().splitlines()[:2]
     assert "distance_m" in header and "closest_m" in header and "bout_steps" in header
     # A heading-conditioned policy cannot be scored on damage without its targets.
-    bad = runner.invoke(app, ["report", "damage", str(runs["heading"]), "--episodes", "1", "--length", "5",
-                              "--out", str(tmp_path)])
-    assert bad.exit_code == 2 and "heading" in bad.output
+    # It is named (among several runs, "this run" said which not), before any run is evaluated.
+    bad = runner.invoke(app, ["report", "damage", str(runs["none"]), str(runs["heading"]), "--episodes", "1",
+                              "--length", "5", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2 and (f"error: {runs['heading']}: trained on the heading task: evaluate it with "
+                                   "`maaip report heading`") in " ".join(bad.stderr.split())
 
 
 def test_onnx_export_matches_torch(runs, tmp_path) -> None:

@@ -209,8 +209,6 @@ def _episodes(policy: TrainedPolicy, episodes: int, length: int, seed: int, head
               ) -> dict[str, np.ndarray]:
     """Run one episode per scene; sums per scene and fighter until its end (its first fall,
     or ``length`` steps where falls restart it)."""
-    if policy.heading and not heading:
-        raise ReportError("this run was trained on the heading task: evaluate it with `maaip report heading`")
     env = evaluation_env(episodes, length, seed, starts, separation)
     n, f = env.n_envs, env.n_fighters
     targets = None
@@ -264,7 +262,7 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
     ON_FALL) says whether a fall ends the episode or restarts the scene (a restart draws its
     new start as the first was drawn)."""
     if episodes < 1 or length < 1:
-        raise ReportError(f"need at least one episode of one step, got {episodes} x {length}")
+        raise ReportError(f"episodes and length must be at least 1, got {episodes} episodes of {length} steps")
     if on_fall not in ON_FALL:
         raise ReportError(f"on_fall (--on-fall: what a fall does to an episode) must be one of "
                           f"{', '.join(ON_FALL)}, got {on_fall!r}")
@@ -274,9 +272,12 @@ def evaluate_runs(runs: list[str | Path], episodes: int = 32, length: int = 1200
         first = first_of.setdefault(Path(run).resolve(), k)
         if first != k:
             raise ReportError(f"{run}: given twice (as {runs[first]} too); give each run once")
+    policies = [_load(run) for run in runs]  # every run checked before minutes of evaluation
+    for run, policy in zip(runs, policies):
+        if policy.heading and not heading:
+            raise ReportError(f"{run}: trained on the heading task: evaluate it with `maaip report heading`")
     results = []
-    for run in runs:
-        policy = _load(run)
+    for run, policy in zip(runs, policies):
         sums = _episodes(policy, episodes, length, seed, heading, starts, on_fall, separation)
         received, dealt = sums["received"], sums["dealt"]
         result = RunResult(
