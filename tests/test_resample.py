@@ -81,3 +81,17 @@ def test_rotations_are_slerped_and_unit() -> None:
     assert np.allclose(np.linalg.norm(out, axis=2), 1.0, atol=1e-5)
     err = (got * expect.inv()).magnitude()
     assert err[2:-2].max() < 1e-3
+
+
+@pytest.mark.parametrize("rate_in", [200.0, 1000.0])
+def test_a_clips_first_and_last_frames_keep_slow_motion(rate_in: float) -> None:
+    """A 1 Hz, 30 cm swing (well inside the pass band) comes out unchanged at the clip's ends:
+    with scipy's default 15 samples of padding the filter had not settled there, and the end
+    frames were 1.6 mm (200 Hz) and 30 mm (1000 Hz) off, at every clip start and end."""
+    t = np.arange(int(3 * rate_in)) / rate_in
+    swing = 0.3 * np.sin(2 * np.pi * t + 0.7)
+    positions = np.stack([swing, np.zeros_like(t), np.full_like(t, 1.0)], axis=1)[:, None, :]
+    out, times = resample_positions(positions, t, 30.0, rate_in)
+    expected = 0.3 * np.sin(2 * np.pi * times + 0.7)
+    error = np.abs(out[:, 0, 0] - expected)
+    assert error.max() < 2e-4  # 0.2 mm: what the interpolation leaves at 200 Hz (0.11 mm at the last frame)

@@ -31,6 +31,8 @@ from maaip.errors import MaaipError
 FILTER_ORDER = 4
 #: Cutoff as a share of the output Nyquist frequency.
 CUTOFF_FRACTION = 0.8
+#: Periods of the cutoff frequency the filter runs into an odd extension at each end of a clip.
+EDGE_PERIODS = 3.0
 _COLUMNS_PER_BLOCK = 48  # bounds the filter's temporary memory
 
 
@@ -49,23 +51,32 @@ def lowpass_sos(rate_in: float, rate_out: float, cutoff_fraction: float = CUTOFF
     return butter(FILTER_ORDER, cutoff, btype="low", fs=rate_in, output="sos")
 
 
-def _filter_block(block: np.ndarray, sos: np.ndarray | None) -> np.ndarray:
-    """Zero-phase filter of a (C, T) block along T; columns holding NaN are filtered run by run.
+def edge_padding(rate_in: float, rate_out: float, cutoff_fraction: float = CUTOFF_FRACTION) -> int:
+    """Samples of odd extension the filter gets at each end of a clip: ``EDGE_PERIODS`` periods
+    of its cutoff. scipy's default (``3 (2 n_sections + 1)`` = 15 samples) is too short for the
+    filter to settle at high capture rates: a clip's first and last frames came out 1.6 mm off
+    at 200 Hz, 30 mm at 1000 Hz (a 1 Hz, 30 cm swing); with this padding the filter adds 0.01 mm."""
+    return int(np.ceil(EDGE_PERIODS * rate_in / (cutoff_fraction * rate_out / 2.0)))
+
+
+def _filter_block(block: np.ndarray, sos: np.ndarray | None, padlen: int) -> np.ndarray:
+    """Zero-phase filter of a (C, T) block along T, ``padlen`` samples of odd extension at each end
+    (fewer in a shorter run); columns holding NaN are filtered run by run.
 
     The block's dtype is kept (the caller passes float32 values relative to a per-column offset:
     ~0.1 micrometre of precision on a few metres, half the time and memory of float64).
     """
-    if sos is None:
+    if sos is None or block.shape[1] < 2:
         return block
     finite = np.isfinite(block)
     full = finite.all(axis=1)
-    padlen = 3 * (2 * len(sos) + 1)
     sos = sos.astype(block.dtype)
+    whole = min(padlen, block.shape[1] - 1)
     if full.all():
-        return sosfiltfilt(sos, block, axis=1) if block.shape[1] > padlen else block
+        return sosfiltfilt(sos, block, axis=1, padlen=whole)
     out = np.full(block.shape, np.nan, dtype=block.dtype)
     if full.any():
-        out[full] = sosfiltfilt(sos, block[full], axis=1) if block.shape[1] > padlen else block[full]
+        out[full] = sosfiltfilt(sos, block[full], axis=1, padlen=whole)
     for c in np.flatnonzero(~full):
         col = finite[c]
         edges = np.flatnonzero(np.diff(np.concatenate(([0], col.astype(np.int8), [0]))))
@@ -121,6 +132,7 @@ def resample_positions(positions: np.ndarray, timestamps: np.ndarray, rate_out: 
         rate_in = (len(timestamps) - 1) / (timestamps[-1] - timestamps[0]) if len(timestamps) > 1 else rate_out
     times = output_times(timestamps, rate_out)
     sos = lowpass_sos(rate_in, rate_out, cutoff_fraction)
+    padlen = edge_padding(rate_in, rate_out, cutoff_fraction)
     t, m, _ = positions.shape
     flat = positions.reshape(t, m * 3)
     out = np.empty((m * 3, len(times)), dtype=np.float32)
@@ -133,7 +145,8 @@ def resample_positions(positions: np.ndarray, timestamps: np.ndarray, rate_out: 
                 warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN column: offset 0
                 offset = np.nan_to_num(np.nanmedian(cols, axis=0))
         block = np.ascontiguousarray((cols - offset).T, dtype=np.float32)
-        out[c:c + _COLUMNS_PER_BLOCK] = _interpolate(_filter_block(block, sos), timestamps, times) + offset[:, None]
+        filtered = _filter_block(block, sos, padlen)
+        out[c:c + _COLUMNS_PER_BLOCK] = _interpolate(filtered, timestamps, times) + offset[:, None]
     return np.ascontiguousarray(out.T).reshape(len(times), m, 3), times
 
 
@@ -152,7 +165,9 @@ def resample_rotations(quaternions: np.ndarray, timestamps: np.ndarray, rate_out
         q[k, flip] *= -1
     sos = lowpass_sos(rate_in, rate_out, cutoff_fraction)
     if sos is not None and t > 1:
-        q = _filter_block(np.ascontiguousarray(q.reshape(t, j * 4).T), sos).T.reshape(t, j, 4).astype(np.float64)
+        padlen = edge_padding(rate_in, rate_out, cutoff_fraction)
+        block = np.ascontiguousarray(q.reshape(t, j * 4).T)
+        q = _filter_block(block, sos, padlen).T.reshape(t, j, 4).astype(np.float64)
     q /= np.linalg.norm(q, axis=2, keepdims=True)
     out = np.empty((len(times), j, 4), dtype=np.float32)
     for k in range(j):
