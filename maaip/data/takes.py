@@ -24,14 +24,16 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import h5py
 import numpy as np
 
 from maaip import __version__
-from maaip.data.markersets import MarkerSet, markerset_from_document
 from maaip.errors import MaaipError, OutputError, one_line, require_file
+
+if TYPE_CHECKING:  # markersets imports the humanoid (mujoco); takes.py is read by rl/ too, which must not
+    from maaip.data.markersets import MarkerSet
 
 SCHEMA = "maaip.takes"
 SCHEMA_VERSION = 1
@@ -258,6 +260,8 @@ def read_takes(path: Path | str) -> list[Take]:
 
 
 def _read_take(name: str, g: h5py.Group) -> Take:
+    from maaip.data.markersets import markerset_from_document
+
     actors = {}
     for actor_name in json.loads(g.attrs["actors"]):
         a = g[actor_name]

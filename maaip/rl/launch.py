@@ -106,10 +106,6 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
     if opts.resume:
         resume = Path(opts.resume)
         run_dir = resume
-        if resume.is_file():  # a snapshot: the run goes on from it (last.pt cut short, or a step back)
-            if resume.parent.name != "checkpoints":
-                raise TrainError(f"{resume}: --resume takes a run folder, or a snapshot in its checkpoints/ folder")
-            run_dir = resume.parent.parent
         # A resumed run keeps its config.toml: a flag that would change it is refused, not ignored.
         fixed = {"--config": opts.config, "--preset": opts.preset, "--control": opts.control, "--out": opts.out,
                  "--seed": opts.seed, "--disc-loss": opts.disc_loss, "--envs": opts.envs, "--bf16": opts.bf16}
@@ -118,7 +114,11 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
             raise TrainError(f"{', '.join(given)} with --resume {run_dir}: a resumed run keeps the settings in its "
                              "config.toml (only --iterations, --device and the dataset paths may change); "
                              "start a new run with --out for other settings")
-        config, state = resolve_resume(resume)
+        config, state = resolve_resume(resume)  # a file that is no checkpoint is named as such first
+        if resume.is_file():  # a snapshot: the run goes on from it (last.pt cut short, or a step back)
+            if resume.parent.name != "checkpoints":
+                raise TrainError(f"{resume}: --resume takes a run folder, or a snapshot in its checkpoints/ folder")
+            run_dir = resume.parent.parent
         run = config.run
         done = int(state["iteration"])
         if opts.iterations is not None and opts.iterations <= done:
