@@ -62,3 +62,16 @@ def test_group_columns_first_match_wins() -> None:
     groups = dict(group_columns(["iteration", "dm_reward", "dm_loss", "dm_acc_agent", "di0_logit_demo", "kl"]))
     assert groups == {"returns and rewards": ["dm_reward"], "discriminators": ["dm_acc_agent", "di0_logit_demo"],
                       "losses": ["dm_loss"]}
+
+
+def test_a_binary_file_is_not_a_metrics_csv(tmp_path) -> None:
+    """``report curves ds.h5`` was a UnicodeDecodeError traceback."""
+    (tmp_path / "ds.h5").write_bytes(b"\x89HDF\r\n\x1a\n\x00\x00\xff\xfe")
+    with pytest.raises(CurvesError, match=r"ds\.h5: not a metrics CSV \(binary, not text\)"):
+        plot_curves(tmp_path / "ds.h5", tmp_path / "c.png")
+    assert not (tmp_path / "c.png").exists()
+
+
+def test_a_spreadsheets_byte_order_mark_is_not_part_of_the_header(tmp_path) -> None:
+    (tmp_path / "m.csv").write_bytes(b"\xef\xbb\xbfiteration,return_mean\n0,1.5\n1,2.5\n")
+    assert read_metrics_csv(tmp_path / "m.csv")["iteration"].tolist() == [0, 1]

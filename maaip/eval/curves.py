@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.takes import atomic_path
-from maaip.errors import MaaipError, require_suffix
+from maaip.errors import MaaipError, one_line, require_suffix
 
 DEFAULT_GROUPS: tuple[tuple[str, str], ...] = (
     ("returns and rewards", r"return|reward"),
@@ -48,15 +48,24 @@ def read_metrics_csv(path: Path | str) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise CurvesError(f"{path}: no such file (a run folder holds metrics.csv once training has logged)")
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        if not header:
-            raise CurvesError(f"{path}: empty CSV")
-        header = [h.strip() for h in header]
-        if "iteration" not in header:
-            raise CurvesError(f"{path}: no 'iteration' column (columns: {', '.join(header[:8])})")
-        rows = [r for r in reader if r]
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's BOM
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if not header:
+                raise CurvesError(f"{path}: empty CSV")
+            header = [h.strip() for h in header]
+            if "iteration" not in header:
+                raise CurvesError(f"{path}: no 'iteration' column (columns: {', '.join(header[:8])})")
+            rows = [r for r in reader if r]
+    # A binary file (``report curves ds.h5``) is not text: its decode error was a traceback.
+    except UnicodeDecodeError:
+        raise CurvesError(f"{path}: not a metrics CSV (binary, not text); give a run folder or its "
+                          "metrics.csv") from None
+    except csv.Error as exc:
+        raise CurvesError(f"{path}: not a metrics CSV ({one_line(exc)})") from None
+    except OSError as exc:
+        raise CurvesError(f"{path}: cannot read ({exc.strerror or exc})") from None
     if not rows:
         raise CurvesError(f"{path}: no rows yet")
     columns: dict[str, np.ndarray] = {}

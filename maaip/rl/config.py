@@ -269,7 +269,44 @@ class TrainConfig:
         if not self.reward.keep_away_min_height >= 0.0:
             raise ConfigError(f"reward.keep_away_min_height must be finite and >= 0, got "
                               f"{self.reward.keep_away_min_height}")
+        self._validate_training()
         return self
+
+    def _validate_training(self) -> None:
+        """Ranges of the network, optimiser, discriminator, PPO and schedule options: values out of
+        them crashed deep in torch (a negative sigma, learning rate or replay size) or trained nonsense."""
+        p, v, d, r, s, o = self.policy, self.value, self.disc, self.reward, self.schedule, self.ppo
+        for key, hidden in (("policy.hidden", p.hidden), ("value.hidden", v.hidden), ("disc.hidden", d.hidden)):
+            if not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in hidden):
+                raise ConfigError(f"{key} must be layer widths >= 1, got {hidden!r}")
+        positive = {"policy.lr": p.lr, "value.lr": v.lr, "disc.lr": d.lr, "policy.sigma": p.sigma,
+                    "disc.reward_scale": d.reward_scale, "ppo.clip": o.clip, "ppo.max_grad_norm": o.max_grad_norm,
+                    "ppo.action_bound": o.action_bound}
+        for key, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"{key} must be > 0, got {value}")
+        at_least = {"disc.w_gp": (d.w_gp, 0), "disc.logit_reg": (d.logit_reg, 0),
+                    "disc.weight_decay": (d.weight_decay, 0), "disc.minibatch": (d.minibatch, 1),
+                    "disc.updates_per_iteration": (d.updates_per_iteration, 0), "disc.replay_size": (d.replay_size, 1),
+                    "ppo.value_coef": (o.value_coef, 0), "ppo.bound_coef": (o.bound_coef, 0),
+                    "ppo.kl_target": (o.kl_target, 0), "reward.heading_resample_steps": (r.heading_resample_steps, 1),
+                    # A zero error scale is a constant term (a test's approach-only reward); below it, exp grows.
+                    **{f"reward.{k}": (getattr(r, k), 0) for k in ("approach_speed", "approach_error_scale",
+                                                                    "approach_reach", "heading_speed",
+                                                                    "heading_error_scale")},
+                    **{f"schedule.{f.name}": (getattr(s, f.name), 0) for f in fields(s)}}
+        for key, (value, least) in at_least.items():
+            if not value >= least:
+                raise ConfigError(f"{key} must be >= {least}, got {value}")
+        unit = {"disc.replay_fraction": d.replay_fraction, "disc.replay_keep_probability": d.replay_keep_probability,
+                "ppo.gamma": o.gamma, "ppo.lam": o.lam}
+        for key, value in unit.items():
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{key} must be in [0, 1], got {value}")
+        bounds = o.lr_bounds
+        if not (len(bounds) == 2 and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)
+                and 0 < bounds[0] <= bounds[1]):
+            raise ConfigError(f"ppo.lr_bounds must be two learning rates 0 < LO <= HI, got {bounds!r}")
 
     def weights(self) -> tuple[float, float, float]:
         """Target (w_motion, w_interaction, w_control) for the configured control task."""
@@ -380,6 +417,14 @@ def from_dict(data: dict[str, Any], base: TrainConfig | None = None, source: str
                 value = float(value)
             if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
                 raise ConfigError(f"{source}: {section}.{key} must be {expected.__name__}, got {value!r}")
+            if expected is list:
+                # The element type is the default's (hidden: int; lr_bounds, start_separation: float);
+                # torch's own error on ``hidden = [64, "a"]`` is a traceback.
+                item = type(allowed[key].default_factory()[0])
+                if item is float:
+                    value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+                if not all(isinstance(v, item) and not isinstance(v, bool) for v in value):
+                    raise ConfigError(f"{source}: {section}.{key} must be a list of {item.__name__}, got {value!r}")
             checked[key] = value
         updates[section] = replace(current, **checked)
     try:

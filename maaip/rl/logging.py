@@ -7,9 +7,11 @@ runs append to the same file; a metric missing in an iteration is written empty.
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 from maaip.data.takes import atomic_path, make_folder
+from maaip.errors import MaaipError, one_line
 
 DISC_TERMS = ("loss", "acc_demo", "acc_agent", "logit_demo", "logit_agent", "grad_penalty", "reward")
 
@@ -26,6 +28,10 @@ CSV_COLUMNS: tuple[str, ...] = (
 )
 
 
+class MetricsError(MaaipError):
+    """A run's metrics.csv cannot be read (e.g. a spreadsheet saved it with a bad row)."""
+
+
 class RunLogger:
     """Writes ``metrics.csv`` and TensorBoard events under ``run_dir`` (rank 0 only)."""
 
@@ -40,29 +46,63 @@ class RunLogger:
             return
         from torch.utils.tensorboard import SummaryWriter
 
+        # A resumed run's CSV is read (and refused if unreadable) before anything is written.
+        if self.csv_path.exists():
+            self._migrate_columns()
         make_folder(self.run_dir)
         self._writer = SummaryWriter(log_dir=str(self.run_dir / "tb"))
         if not self.csv_path.exists():
             with self.csv_path.open("w", newline="") as fh:
                 csv.writer(fh).writerow(CSV_COLUMNS)
-        else:
-            self._migrate_columns()
+
+    def _read_rows(self) -> tuple[list[str], list[tuple[float, list[str]]]]:
+        """The CSV's header and its rows with their iterations; blank rows (empty lines, or only
+        empty cells as a spreadsheet saves them) are left out. :class:`MetricsError` for a file
+        that is not text or a CSV, or a row whose iteration is not a number."""
+        try:
+            # utf-8-sig: a spreadsheet's "CSV UTF-8" starts with a BOM, which would rename "iteration".
+            with self.csv_path.open(newline="", encoding="utf-8-sig") as fh:
+                reader = csv.reader(fh)
+                header = next(reader, [])
+                column = header.index("iteration") if "iteration" in header else 0
+                rows = []
+                for row in reader:
+                    if not any(cell.strip() for cell in row):
+                        continue
+                    cell = row[column].strip() if column < len(row) else ""
+                    try:
+                        iteration = float(cell)
+                    except ValueError:
+                        iteration = math.nan
+                    if not math.isfinite(iteration):
+                        raise MetricsError(f"{self.csv_path}: line {reader.line_num}: iteration {cell!r} is not a "
+                                           "number; fix or delete that row (nothing changed)")
+                    rows.append((iteration, row))
+        except UnicodeDecodeError:
+            raise MetricsError(f"{self.csv_path}: not a metrics CSV (binary, not text); nothing changed") from None
+        except csv.Error as exc:
+            raise MetricsError(f"{self.csv_path}: not a metrics CSV ({one_line(exc)}); nothing changed") from None
+        except OSError as exc:
+            raise MetricsError(f"{self.csv_path}: cannot read ({exc.strerror or exc})") from None
+        return header, rows
+
+    def _write_rows(self, header: list[str] | tuple[str, ...], rows: list[list[str]]) -> None:
+        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:  # a crash here keeps the old file
+            writer = csv.writer(fh)
+            writer.writerow(header)
+            writer.writerows(rows)
 
     def _migrate_columns(self) -> None:
         """Rewrite a resumed run's CSV under today's columns (by name; columns it lacked stay
         empty), so that rows appended now line up with the header. Columns that today's code no
         longer writes are kept, after today's, and stay empty from here on."""
-        with self.csv_path.open(newline="") as fh:
-            reader = csv.DictReader(fh)
-            old = tuple(reader.fieldnames or ())
-            self.columns = CSV_COLUMNS + tuple(c for c in old if c not in CSV_COLUMNS)
-            if old == self.columns:
-                return
-            rows = list(reader)
-        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=self.columns)
-            writer.writeheader()
-            writer.writerows(rows)
+        header, rows = self._read_rows()
+        self.columns = CSV_COLUMNS + tuple(c for c in header if c not in CSV_COLUMNS)
+        if tuple(header) == self.columns:
+            return
+        index = {c: i for i, c in enumerate(header)}
+        self._write_rows(self.columns, [[row[index[c]] if index.get(c, len(row)) < len(row) else ""
+                                         for c in self.columns] for _, row in rows])
 
     def log(self, metrics: dict[str, float]) -> None:
         if not self.enabled:
@@ -79,11 +119,8 @@ class RunLogger:
         """Drop CSV rows beyond ``iteration`` (rows logged after the checkpoint a run resumes from)."""
         if not self.enabled or not self.csv_path.exists():
             return
-        with self.csv_path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-        kept = [rows[0]] + [r for r in rows[1:] if r and float(r[0]) <= iteration]
-        with atomic_path(self.csv_path) as tmp, tmp.open("w", newline="") as fh:  # a crash here keeps the old file
-            csv.writer(fh).writerows(kept)
+        header, rows = self._read_rows()
+        self._write_rows(header, [row for it, row in rows if it <= iteration])
 
     def close(self) -> None:
         if self._writer is not None:
