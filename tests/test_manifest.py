@@ -112,6 +112,22 @@ files = ["q1.bvh", "q2.bvh"]
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nfile = 'x'", "take 'a': unknown key(s) file"),
     ("[[take]]\nfiles = ['a.c3d']", "take 1: missing 'name'"),
     ("[[take]]\nname = 'x/y'\nfiles = ['a.c3d']", "may not contain '/'"),
+    # "." and ".." name no HDF5 group of their own: h5py failed with "name already exists".
+    ("[[take]]\nname = '.'\nfiles = ['a.c3d']", "take '.': take names may not be '.'"),
+    ("[[take]]\nname = '..'\nfiles = ['a.c3d']", "take '..': take names may not be '..'"),
+    ('[[take]]\nname = "a\\u0000b"\nfiles = ["a.c3d"]', "may not contain a NUL"),  # HDF5 cuts it to "a"
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = { '.' = 'D:' }", "take 'a': actor '.': actor names may not be '.'"),
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = { 'D/1' = 'D:' }", "actor 'D/1': actor names may not contain '/'"),
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = { ' ' = 'D:' }", "actor ' ': actor names may not be empty"),
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = ['Derrick/B:']", "actor 'Derrick/B': actor names may not"),
+    ("[[take]]\nname = 'a'\nfiles = ['p1.bvh', 'p2.bvh']\nactors = ['A', '..']", "actor '..': actor names may not"),
+    ("[[take]]\nname = 'a'\nfiles = ['p1.bvh', 'p2.bvh']\nactors = { 'x/y' = 'p1.bvh', B = 'p2.bvh' }",
+     "actor 'x/y': actor names may not contain '/'"),
+    # Two actors on one label prefix: both took every label and cleaning dropped every frame.
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = { D1 = 'Derrick:', D2 = 'Derrick:' }",
+     "take 'a': actors 'D1' and 'D2' both take the labels 'Derrick:'"),
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nactors = ['Derrick:', 'Derrick_']",
+     "actors 'Derrick' and 'Derrick' both take the labels 'Derrick:' and 'Derrick_'"),
     ("[[take]]\nname = 'a'", "'files' must be a non-empty list"),
     ("[[take]]\nname = 'a'\nfiles = ['missing.c3d']", "file 'missing.c3d' does not exist"),
     ("[[take]]\nname = 'a'\nfiles = ['notes.txt']", "unsupported capture format"),
@@ -122,6 +138,11 @@ files = ["q1.bvh", "q2.bvh"]
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\ntime_range = [3, 1]", "time_range needs 0 <= start_s < end_s"),
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\ntime_range = [1]", "time_range must be [start_s, end_s]"),
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nrate = -5", "rate must be a positive number"),
+    # A BVH Frame Time typed as the rate wrote a 1 GB file; rate = 1e-9 asked for 65 TiB.
+    ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nrate = 0.0083333",
+     "take 'a': rate 0.0083333 Hz is below 1 Hz; a rate is frames per second, and 0.0083333 looks like a frame "
+     "time in seconds (1/0.0083333 = 120 Hz)"),
+    ("[defaults]\nrate = 1e-9", "defaults: rate 1e-09 Hz is below 1 Hz"),
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nunits = 'furlong'", "unknown length unit"),
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nup_axis = 'w'", "unknown up axis"),
     ("[[take]]\nname = 'a'\nfiles = ['a.c3d']\nmarkerset = 'nope'", "unknown markerset 'nope'"),
@@ -141,6 +162,21 @@ def test_malformed_manifest_names_file_and_problem(tmp_path: Path, text: str, pr
         message = str(info.value)
         assert message.startswith(str(path)) and problem in message and "\n" not in message, message
         assert isinstance(info.value, MaaipError)
+
+
+def test_actors_on_distinct_prefixes_and_a_rate_of_one_hz_are_fine(tmp_path: Path) -> None:
+    _touch(tmp_path, "a.c3d")
+    path = _manifest(tmp_path, "[[take]]\nname = '.a'\nfiles = ['a.c3d']\nrate = 1\n"
+                               "actors = { D1 = 'Derrick:', D2 = 'Derrick2:' }\n")
+    (take,) = load_manifest(path)
+    assert take.name == ".a" and take.rate == 1.0 and [a.prefix for a in take.actors] == ["Derrick:", "Derrick2:"]
+
+
+def test_a_file_whose_stem_names_no_group_gets_a_usable_take_name(tmp_path: Path) -> None:
+    # "..c3d" has the stem "." (and "." relative to its folder): no HDF5 group can be named that.
+    _touch(tmp_path, "..c3d", "b.c3d")
+    assert [t.name for t in discover_inputs([tmp_path])] == ["c3d", "b"]
+    assert [t.name for t in discover_inputs([tmp_path / "..c3d"])] == ["c3d"]
 
 
 def test_explicit_file_brings_its_whole_take(tmp_path: Path) -> None:

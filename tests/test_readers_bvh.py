@@ -287,6 +287,41 @@ def test_malformed_is_a_clean_error(tmp_path: Path, text: str, match: str) -> No
     assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize("old, new, line, where", [
+    ("30 -20 45 5", "30 -20 nan 5", 3, "frame 2 of 3: Hips Yrotation is 'nan'"),  # a rotation: resample crashed
+    ("20 100 -6", "inf 100 -6", 4, "frame 3 of 3: Hips Xposition is 'inf'"),  # a root position: a RuntimeWarning
+    ("70 30 -60", "70 1e999 -60", 5, "frame 3 of 3: LeftLeg Zrotation is '1e999'"),  # overflows to inf
+])
+def test_non_finite_channel_value_names_line_and_frame(tmp_path: Path, old: str, new: str, line: int,
+                                                       where: str) -> None:
+    path = _write(tmp_path, "nan.bvh", EDGE + EDGE_MOTION.replace(old, new))
+    with pytest.raises(CaptureError) as info:
+        read_capture(path)
+    message = str(info.value)
+    assert message == f"{path}: line {EDGE.count(chr(10)) + line}: {where}, not a finite number"
+
+
+def test_non_finite_header_numbers_are_clean_errors(tmp_path: Path) -> None:
+    for old, new, match in [("OFFSET 0.0 10 0", "OFFSET 0.0 nan 0", "OFFSET: expected a finite number, got 'nan'"),
+                            ("Frame Time: .0333", "Frame Time: inf", "Frame Time: expected a finite number"),
+                            ("Frames: 3", "Frames: nan", "Frames: expected a finite number")]:
+        path = _write(tmp_path, "bad.bvh", EDGE.replace(old, new) + EDGE_MOTION)
+        with pytest.raises(CaptureError, match=match) as info:
+            read_bvh(path)
+        assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+
+
+def test_frame_time_below_one_hz_is_refused(tmp_path: Path) -> None:
+    # "Frame Time: 120" (the rate typed in) gave 0.00833 Hz: 0.0083 s per frame of invented timeline.
+    path = _write(tmp_path, "slow.bvh", EDGE.replace("Frame Time: .0333", "Frame Time: 120") + EDGE_MOTION)
+    with pytest.raises(CaptureError, match=r"Frame Time 120 s is 0.00833 frames per second, below 1 Hz.*"
+                                           r"120 Hz would be Frame Time 0.00833333") as info:
+        read_bvh(path)
+    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+    assert read_bvh(path, rate=120.0).rate == 120.0  # a rate given (a manifest's) wins
+    assert read_bvh(_write(tmp_path, "one.bvh", EDGE.replace(".0333", "1") + EDGE_MOTION)).rate == 1.0
+
+
 @pytest.mark.shared
 def test_truncated_real_bvh_at_many_offsets(tmp_path: Path, shared_data: Path) -> None:
     source_path = shared_data / "bvh" / "cmu_18_01.bvh"

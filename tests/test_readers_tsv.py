@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from maaip.data.capture import CaptureError
+from maaip.data.ingest import ingest_take
+from maaip.data.manifest import TakeSpec
 from maaip.data.readers import read_capture, read_tsv
 from timeouts import deadline
 
@@ -174,6 +176,69 @@ def test_malformed_is_a_clean_error(tmp_path: Path, text: str, match: str) -> No
     with pytest.raises(CaptureError, match=match) as info:
         read_tsv(path)
     assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def _timed(times: list[float], header: str = MINIMAL_HEADER) -> str:
+    """A TSV with Frame and Time columns at ``times``; markers A and B move smoothly (mm)."""
+    rows = [f"{k + 1}\t{t:.5f}\t" + "\t".join(f"{100 + 10 * t + c:.3f}" for c in range(6))
+            for k, t in enumerate(times)]
+    return header + "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("times, line, problem", [
+    ([0.0, 0.01, 0.02, 0.005, 0.03], 8, "Time 0.005 s is not after the row before's 0.02 s"),  # steps back
+    ([0.0, 0.01, 0.01, 0.02], 7, "Time 0.01 s is not after the row before's 0.01 s"),  # a row twice
+])
+def test_time_that_does_not_increase_names_the_line(tmp_path: Path, times: list[float], line: int,
+                                                    problem: str) -> None:
+    # It was trusted: resampling ran over a take that went back in time.
+    path = _write(tmp_path, "back.tsv", _timed(times))
+    with pytest.raises(CaptureError) as info:
+        read_tsv(path)
+    assert str(info.value) == f"{path}: line {line}: {problem} (the Time column must increase)"
+    assert read_tsv(path, rate=100.0).n_frames == len(times)  # a rate given: the Time column is not used
+
+
+def test_a_forward_jump_in_time_is_a_gap_not_invented_motion(tmp_path: Path) -> None:
+    # 100 Hz: 0.05 s after 0.02 s skips 4 frames; they come back as NaN frames at their times.
+    capture = read_tsv(_write(tmp_path, "jump.tsv", _timed([0.0, 0.01, 0.02, 0.07, 0.08, 0.09])))
+    assert capture.n_frames == 10 and capture.metadata["frames_read"] == 6
+    np.testing.assert_allclose(capture.timestamps, np.arange(10) * 0.01, atol=1e-12)
+    np.testing.assert_array_equal(capture.valid.any(axis=1), [True] * 3 + [False] * 4 + [True] * 3)
+    np.testing.assert_allclose(capture.positions[3 + 4, 0], [0.1007, 0.1017, 0.1027])
+    assert ("the Time column skips 4 frames in 1 jump (at line 8: Time 0.02 -> 0.07 s): kept as gaps, which "
+            "cleaning fills or cuts") in capture.metadata["notes"]
+    # A late frame (2.4 periods) is no jump.
+    assert read_tsv(_write(tmp_path, "late.tsv", _timed([0.0, 0.01, 0.034, 0.044]))).n_frames == 4
+
+
+def test_a_jump_is_cut_by_cleaning_at_ingest(tmp_path: Path) -> None:
+    # 2.5 s at 100 Hz, 100 frames (1 s) missing after 1.24 s: two clips, not one across 1 s of invented motion.
+    times = [k / 100 for k in range(125)] + [2.25 + k / 100 for k in range(125)]
+    path = _write(tmp_path, "take.tsv", _timed(times))
+    done = ingest_take(TakeSpec(name="take", files=(path,), format="tsv"))
+    assert done.summary.clips == 2 and done.summary.removed["long_gap"] == 100
+    assert [round(c.t0, 2) for c in done.take.actors["actor"].clips] == [0.0, 2.25]
+
+
+def test_broken_time_columns_and_slow_rates_are_clean_errors(tmp_path: Path) -> None:
+    cases = [
+        # 3 s missing from 0.04 s of rows: a broken Time column, not a few dropped frames
+        (_timed([0.0, 0.01, 0.02, 0.03, 3.0]), "line 9: Time 0.03 -> 3 s: the Time column skips 296 frames in "
+                                                "1 jump, over 10 times the 5 rows it holds"),
+        (_timed([0.0, 0.005, 0.01]), "the Time column steps 0.005 s a row (200 Hz) but FREQUENCY says 100 Hz"),
+        (_timed([0.0, 0.005], MINIMAL_HEADER.replace("FREQUENCY\t100", "FREQUENCY\t0.005")),
+         "FREQUENCY 0.005 is below 1 Hz; it is frames per second, and 0.005 looks like a frame time "
+         "(1/0.005 = 200 Hz)"),
+        (_timed([0.0, 5.0, 10.0], "NO_OF_MARKERS\t2\nMARKER_NAMES\tA\tB\n"),  # milliseconds, no FREQUENCY
+         "the Time column steps 5 s a row, below 1 frame per second"),
+    ]
+    for text, problem in cases:
+        path = _write(tmp_path, "bad.tsv", text)
+        with pytest.raises(CaptureError) as info:
+            read_tsv(path)
+        message = str(info.value)
+        assert message.startswith(f"{path}: {problem}") and "\n" not in message, message
 
 
 def test_garbage_bytes(tmp_path: Path) -> None:

@@ -43,7 +43,7 @@ import numpy as np
 from maaip.data.actors import GENERIC, Actor, split_actors
 from maaip.data.capture import NotMarkerData
 from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take, leading_reference_frames
-from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
+from maaip.data.manifest import CAPTURE_EXTENSIONS, MIN_CAPTURE_RATE, TakeSpec, discover_inputs, rate_problem
 from maaip.data.markersets import MarkerSet, load_markerset
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
 from maaip.data.takes import HDF5_SUFFIXES, ActorTake, Clip, Take, write_takes
@@ -68,6 +68,32 @@ class IngestConfig:
         d = asdict(self)
         d["cleaning"] = self.cleaning.to_dict()
         return d
+
+
+#: Most an output rate may exceed a take's capture rate: interpolating further up invents the
+#: motion, and --rate 1e6 ran for minutes.
+MAX_UPSAMPLING = 10.0
+
+
+def check_config(config: IngestConfig) -> None:
+    """Refuse settings no take can be ingested with (IngestError, one line)."""
+    rate = config.rate_out
+    if not (math.isfinite(rate) and rate > 0):  # nan passed a plain `<= 0`
+        raise IngestError(f"output rate must be positive, got {rate}")
+    if rate < MIN_CAPTURE_RATE:  # --rate 1e-9 ended in a LinAlgError in the anti-alias filter
+        raise IngestError(f"output rate {rate_problem(rate)}")
+    if not (math.isfinite(config.cleaning.max_gap_s) and config.cleaning.max_gap_s >= 0):
+        raise IngestError(f"the longest gap to fill must be a finite 0 ms or more, got {config.cleaning.max_gap_s * 1000:g} ms")
+
+
+def _check_rates(rate_in: float, rate_out: float, source: str) -> None:
+    """Refuse a capture rate below 1 Hz (a C3D's POINT:RATE too) and an output rate far above it."""
+    if rate_in < MIN_CAPTURE_RATE:
+        raise IngestError(f"{source}: capture rate {rate_problem(rate_in)}")
+    if rate_out > MAX_UPSAMPLING * rate_in:
+        raise IngestError(f"{source}: output rate {rate_out:g} Hz is over {MAX_UPSAMPLING:g} times the capture's "
+                          f"{rate_in:g} Hz (interpolated that far up, the clips would be invented motion); give "
+                          f"--rate {MAX_UPSAMPLING * rate_in:g} or less")
 
 
 @dataclass
@@ -185,6 +211,7 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
                 markerset: MarkerSet | None = None) -> IngestedTake:
     """Ingest one take (module docstring). Raises MaaipError (naming the file) when it cannot."""
     config = config or IngestConfig()
+    check_config(config)
     files = [Path(f) for f in spec.files]
     if not files:
         raise IngestError(f"take {spec.name!r}: no files")
@@ -213,6 +240,7 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
     else:
         raise IngestError(f"{source}: only BVH files can be grouped into one take (one file per marker take)")
     report["notes"] = notes
+    _check_rates(float(rate), config.rate_out, source)
 
     crop = _crop(np.asarray(timestamps), spec.time_range, source)
     reference = 0
@@ -281,10 +309,7 @@ def ingest(
     bad ``--markerset``); per-take problems are collected in ``IngestResult.errors``.
     """
     config = config or IngestConfig()
-    if not (math.isfinite(config.rate_out) and config.rate_out > 0):  # nan passed a plain `<= 0`
-        raise IngestError(f"output rate must be positive, got {config.rate_out}")
-    if not (math.isfinite(config.cleaning.max_gap_s) and config.cleaning.max_gap_s >= 0):
-        raise IngestError(f"the longest gap to fill must be a finite 0 ms or more, got {config.cleaning.max_gap_s * 1000:g} ms")
+    check_config(config)
     markerset = load_markerset(config.markerset) if config.markerset else None
     specs = discover_inputs([Path(p) for p in paths])
     if not specs:

@@ -18,18 +18,19 @@ Manifest schema (``captures.toml``, every key optional unless marked *required*)
     time_range = [0.0, inf]
 
     [[take]]
-    name = "sparring_01"              # required; unique; no "/" (it names an HDF5 group)
+    name = "sparring_01"              # required; unique; no "/", not "." or ".." (it names an HDF5 group)
     files = ["18_01.bvh", "19_01.bvh"]  # required; relative to this manifest; one format;
                                       #   several files only for BVH (one actor per file)
     actors = ["A", "B"]               # BVH: one name per file, in file order (default: file stems)
                                       # C3D/TSV: label prefixes, e.g. ["Derrick:", "Viktor:"]
-                                      #   (actor name = prefix without trailing ":_- ")
+                                      #   (actor name = prefix without trailing ":_- "; one
+                                      #   actor per prefix; actor names follow take names' rules)
     # actors = { Derrick = "Derrick:", Viktor = "Viktor:" }   # explicit name -> label prefix
     # actors = { A = "18_01.bvh", B = "19_01.bvh" }           # BVH: explicit name -> file
     markerset = "plug_in_gait"        # a built-in name, or a .toml path relative to the manifest
     up_axis = "y"                     # the files' vertical axis: x, y, z (optionally signed)
     units = "cmu"                     # m, cm, mm, inch or cmu (CMU ASF units, 0.0564 m)
-    rate = 120.0                      # sample rate in Hz, overriding the file's
+    rate = 120.0                      # sample rate in Hz (frames per second, at least 1), overriding the file's
     time_range = [0.5, 12.0]          # [start_s, end_s] to keep, seconds from the first sample;
                                       #   end_s may be inf (to the end)
     null_string = "NULL"              # TSV only: the token written for a missing coordinate
@@ -147,6 +148,31 @@ def _fail(path: Path, where: str, problem: str) -> ManifestError:
     return ManifestError(f"{path}: {where + ': ' if where else ''}{problem}")
 
 
+#: Slowest capture rate taken (Hz); a slower one is a typo, usually a frame time (1/120 s = 0.00833).
+MIN_CAPTURE_RATE = 1.0
+
+
+def rate_problem(value: float) -> str | None:
+    """Why ``value`` is no capture rate in Hz (below :data:`MIN_CAPTURE_RATE`), or None."""
+    if value >= MIN_CAPTURE_RATE:
+        return None
+    return (f"{value:g} Hz is below {MIN_CAPTURE_RATE:g} Hz; a rate is frames per second, and {value:g} looks "
+            f"like a frame time in seconds (1/{value:g} = {1.0 / value:.6g} Hz)")
+
+
+def group_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot be one HDF5 group name (takes.h5 stores each take and actor as one), or None."""
+    if not name.strip():
+        return "may not be empty"
+    if name in (".", ".."):
+        return f"may not be {name!r}"  # HDF5 reads it as a path: the group itself or its parent
+    if "/" in name:
+        return "may not contain '/'"
+    if "\0" in name:
+        return "may not contain a NUL character"  # HDF5 would cut the name there
+    return None
+
+
 def _options(raw: dict[str, Any], path: Path, where: str) -> dict[str, Any]:
     """Validate and normalise the option keys present in ``raw``."""
     out: dict[str, Any] = {}
@@ -177,6 +203,9 @@ def _options(raw: dict[str, Any], path: Path, where: str) -> dict[str, Any]:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value > 0):
                 raise _fail(path, where, f"rate must be a positive number of Hz, got {value!r}")
+            problem = rate_problem(float(value))
+            if problem:  # rate = 0.0083333 once wrote a 1 GB file, rate = 1e-9 asked for 65 TiB
+                raise _fail(path, where, f"rate {problem}")
             out[key] = float(value)
         elif key == "time_range":
             if (not isinstance(value, list) or len(value) != 2
@@ -197,7 +226,35 @@ def _actor_name_from_prefix(prefix: str) -> str:
     return prefix.rstrip(":_- ") or prefix
 
 
+def _label_group(prefix: str) -> str:
+    # How split_actors matches a prefix to a label group: its trailing separators do not count.
+    return prefix.rstrip(":_- ").strip()
+
+
+def _checked(actors: tuple[ActorSpec, ...], path: Path, where: str) -> tuple[ActorSpec, ...]:
+    """``actors`` if each name can be an HDF5 group and no two take the same labels."""
+    for actor in actors:
+        problem = group_name_problem(actor.name)
+        if problem:
+            raise _fail(path, where, f"actor {actor.name!r}: actor names {problem} (each actor is one HDF5 group "
+                                     "in takes.h5)")
+    taken: dict[str, ActorSpec] = {}
+    for actor in actors:
+        if actor.prefix is None:
+            continue
+        other = taken.setdefault(_label_group(actor.prefix), actor)
+        if other is not actor:  # both would get every label and no frame would survive cleaning
+            labels = repr(actor.prefix) if actor.prefix == other.prefix else f"{other.prefix!r} and {actor.prefix!r}"
+            raise _fail(path, where, f"actors {other.name!r} and {actor.name!r} both take the labels {labels} "
+                                     "(give each actor its own label prefix)")
+    return actors
+
+
 def _actors(raw: Any, files: tuple[Path, ...], fmt: str, path: Path, where: str) -> tuple[ActorSpec, ...]:
+    return _checked(_parse_actors(raw, files, fmt, path, where), path, where)
+
+
+def _parse_actors(raw: Any, files: tuple[Path, ...], fmt: str, path: Path, where: str) -> tuple[ActorSpec, ...]:
     if raw is None:
         if fmt == "bvh" and len(files) > 1:
             return tuple(ActorSpec(name=f.stem, file=f) for f in files)
@@ -242,8 +299,9 @@ def _parse_take(raw: Any, index: int, defaults: dict[str, Any], path: Path) -> T
         raise _fail(path, where, f"unknown key(s) {', '.join(unknown)} (allowed: {', '.join(sorted(_TAKE_KEYS))})")
     if not isinstance(name, str) or not name.strip():
         raise _fail(path, where, "missing 'name' (a non-empty string)")
-    if "/" in name:
-        raise _fail(path, where, "take names may not contain '/'")
+    problem = group_name_problem(name)
+    if problem:  # "." made h5py fail with "name already exists", "a/b" nested groups
+        raise _fail(path, where, f"take names {problem} (each take is one HDF5 group in takes.h5)")
     names = raw.get("files")
     if not isinstance(names, list) or not names or not all(isinstance(f, str) and f for f in names):
         raise _fail(path, where, "'files' must be a non-empty list of file names")
@@ -407,7 +465,9 @@ class _Discovery:
         for index in sorted(self._auto):
             take = out[index]
             name = take.name
-            if counts[name] > 1 or name in owners:
+            if group_name_problem(name):  # a file named "..c3d": its stem "." cannot name a group
+                name = take.format
+            elif counts[name] > 1 or name in owners:
                 name = f"{name}-{take.format}"
             candidate, n = name, 1
             while candidate in used:
@@ -449,8 +509,11 @@ __all__ = [
     "ActorSpec",
     "CAPTURE_EXTENSIONS",
     "MANIFEST_NAME",
+    "MIN_CAPTURE_RATE",
     "ManifestError",
     "TakeSpec",
     "discover_inputs",
+    "group_name_problem",
     "load_manifest",
+    "rate_problem",
 ]

@@ -52,6 +52,8 @@ _CHANNELS = {
     "xrotation": "Xrotation", "yrotation": "Yrotation", "zrotation": "Zrotation",
 }
 _KEYWORDS = {"ROOT", "JOINT", "End", "OFFSET", "CHANNELS", "{", "}", "MOTION"}
+#: Slowest rate a Frame Time may give (Hz), as manifest.MIN_CAPTURE_RATE for a manifest's rate.
+_MIN_RATE = 1.0
 #: Typical body size (largest joint bounding-box side, End Sites included), to guess the unit.
 _REFERENCE_SIZE_M = 1.6
 
@@ -83,9 +85,12 @@ class _Tokens:
     def number(self, what: str) -> float:
         token = self.next(what)
         try:
-            return float(token)
+            value = float(token)
         except ValueError:
             raise CaptureError(f"{self.source}: {what}: expected a number, got {token!r}") from None
+        if not math.isfinite(value):  # float() takes "nan" and "inf"
+            raise CaptureError(f"{self.source}: {what}: expected a finite number, got {token!r}")
+        return value
 
     def name_until_brace(self, what: str) -> str:
         """Joint names may contain spaces: everything up to the opening brace."""
@@ -329,6 +334,9 @@ def read_bvh(
         except ValueError:
             bad = next(v for v in values if not _is_float(v))
             raise CaptureError(f"{source}: MOTION value is not a number: {bad!r}") from None
+        finite = np.isfinite(motion)
+        if not finite.all():  # NaN rotations break resampling later, NaN positions cleaning
+            _non_finite(text, tokens.i, values, finite, joints, source)
 
         positions, rotations = forward_kinematics(joints, motion)
         up = normalize_up_axis(up_axis, source) if up_axis is not None else "y"
@@ -354,6 +362,10 @@ def read_bvh(
             used_rate = float(rate)
         elif frame_time > 0:
             used_rate = rate_from_frame_time(frame_time_text)
+            if used_rate < _MIN_RATE:  # "Frame Time: 120": a rate typed as the frame time
+                raise CaptureError(f"{source}: Frame Time {frame_time_text} s is {used_rate:.3g} frames per second, "
+                                   f"below {_MIN_RATE:g} Hz; Frame Time is seconds per frame ({frame_time:g} Hz would "
+                                   f"be Frame Time {1.0 / frame_time:.6g}), or give {RATE_HINT}")
         else:
             raise CaptureError(f"{source}: Frame Time is {frame_time}; give {RATE_HINT}")
         if not (np.isfinite(used_rate) and used_rate > 0):
@@ -384,6 +396,23 @@ def read_bvh(
         return Capture(positions=positions, labels=labels, rate=used_rate, source=source, format="bvh",
                        first_frame=0, metadata=metadata, orientations=orientations,
                        parents=[j.parent for j in joints])
+
+
+def _non_finite(text: str, first_value: int, values: list[str], finite: np.ndarray, joints: list[_Joint],
+                source: str) -> None:
+    """Raise the CaptureError for the first non-finite MOTION value: its line, frame and channel."""
+    frame, column = (int(i) for i in np.argwhere(~finite)[0])
+    index = frame * finite.shape[1] + column
+    token = first_value + index  # in the file's token stream
+    line, seen = 0, 0
+    for line, content in enumerate(text.split("\n"), start=1):  # a token never spans a newline
+        seen += len(content.split())
+        if seen > token:
+            break
+    channels = [(j.name, c) for j in joints for c in j.channels]
+    joint, channel = channels[column]
+    raise CaptureError(f"{source}: line {line}: frame {frame + 1} of {finite.shape[0]}: {joint} {channel} is "
+                       f"{values[index]!r}, not a finite number")
 
 
 def _is_float(text: str) -> bool:

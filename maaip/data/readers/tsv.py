@@ -31,6 +31,7 @@ from maaip.data.readers import (
     up_rotation,
     wrap_errors,
 )
+from maaip.errors import counted
 
 _KEY = re.compile(r"[A-Z][A-Z0-9_]*")
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
@@ -178,6 +179,59 @@ def _slow_table(body: str, first_line: int, width: int, lead: list[str], n_marke
         raise
 
 
+#: Slowest rate taken (Hz), as manifest.MIN_CAPTURE_RATE for a manifest's rate.
+_MIN_RATE = 1.0
+#: A Time step longer than this many frame periods skips frames (QTM writes every frame).
+_MAX_STEP_PERIODS = 2.5
+#: Most frames the Time column may skip in all, as a multiple of the rows (each becomes a NaN frame).
+_MAX_SKIPPED_SHARE = 10
+
+
+def _row_line(body: str, first_line: int, row: int) -> int:
+    """The file line of data row ``row`` (0-based; blank lines are no rows, as in both table parsers)."""
+    for offset, line in enumerate(body.split("\n")):
+        if line.strip():
+            if row == 0:
+                return first_line + offset
+            row -= 1
+    return first_line
+
+
+def _timeline(times: np.ndarray, positions: np.ndarray, rate: float, from_header: bool, body: str,
+              first_line: int, source: str, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and timestamps from the Time column; the frames a forward jump skips come back as
+    gaps (NaN), so cleaning fills or cuts them as any gap instead of resampling inventing motion."""
+    step = np.diff(times)
+    back = np.flatnonzero(~(step > 0))
+    if back.size:  # a row before its predecessor: frames out of order or two files pasted together
+        k = int(back[0]) + 1
+        raise CaptureError(f"{source}: line {_row_line(body, first_line, k)}: Time {times[k]:g} s is not after the "
+                           f"row before's {times[k - 1]:g} s (the Time column must increase)")
+    period = 1.0 / rate
+    if from_header and len(step) and abs(float(np.median(step)) / period - 1.0) > 0.1:
+        median = float(np.median(step))  # else every row would look like a jump, or none would
+        raise CaptureError(f"{source}: the Time column steps {median:g} s a row ({1.0 / median:.6g} Hz) but "
+                           f"FREQUENCY says {rate:g} Hz; give {RATE_HINT}")
+    jumps = np.flatnonzero(step > _MAX_STEP_PERIODS * period)
+    if not jumps.size:
+        return positions, times - times[0]
+    missing = np.rint(step[jumps] * rate).astype(np.int64) - 1  # >= 2: a jump is > 2.5 periods
+    first = int(jumps[0]) + 1
+    where = f"line {_row_line(body, first_line, first)}: Time {times[first - 1]:g} -> {times[first]:g} s"
+    if missing.sum() > _MAX_SKIPPED_SHARE * len(times):  # a broken Time column, not dropped frames (and memory)
+        raise CaptureError(f"{source}: {where}: the Time column skips {int(missing.sum())} frames in "
+                           f"{counted(len(jumps), 'jump')}, over {_MAX_SKIPPED_SHARE} times the {len(times)} rows "
+                           "it holds")
+    counts = np.ones(len(times), dtype=np.int64)
+    counts[jumps] += missing
+    index = np.cumsum(counts) - counts  # each row's frame on the filled timeline
+    filled = np.full((int(index[-1]) + 1,) + positions.shape[1:], np.nan)
+    filled[index] = positions
+    notes.append(f"the Time column skips {counted(int(missing.sum()), 'frame')} in {counted(len(jumps), 'jump')} "
+                 f"({'first ' if len(jumps) > 1 else ''}at {where}): kept as gaps, which cleaning fills or cuts")
+    return filled, np.interp(np.arange(len(filled)), index, times - times[0])
+
+
 #: DATA_INCLUDED values of QTM's other TSV exports, and what they hold.
 _COMPANION_DATA = {"6D": "6DOF rigid-body", "ANALOG": "analog", "FORCE": "force-plate", "SKELETON": "skeleton",
                    "EYE TRACKER": "eye-tracker", "GAZE VECTOR": "gaze-vector"}
@@ -275,11 +329,19 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
         raise CaptureError(f"{source}: no FREQUENCY in the header; give {RATE_HINT}")
     if not (np.isfinite(used_rate) and used_rate > 0):
         raise CaptureError(f"{source}: unusable sample rate {used_rate!r}; give {RATE_HINT}")
+    if rate is None and used_rate < _MIN_RATE:
+        if file_rate is not None:
+            raise CaptureError(f"{source}: FREQUENCY {header['FREQUENCY'][0]} is below {_MIN_RATE:g} Hz; it is frames "
+                               f"per second, and {file_rate:g} looks like a frame time (1/{file_rate:g} = "
+                               f"{1.0 / file_rate:.6g} Hz); give {RATE_HINT}")
+        raise CaptureError(f"{source}: the Time column steps {1.0 / used_rate:g} s a row, below {_MIN_RATE:g} frame "
+                           f"per second (is it in seconds?); give {RATE_HINT}")
 
     first_frame = int(frame_col[0]) if frame_col is not None and np.isfinite(frame_col[0]) else 1
     timestamps = None
     if rate is None and time_col is not None and np.isfinite(time_col).all():
-        timestamps = time_col - time_col[0]
+        positions, timestamps = _timeline(time_col, positions, used_rate, file_rate is not None, body, data_line,
+                                          source, notes)
 
     events: list[tuple[str, float]] = []
     for number, fields in event_lines:
