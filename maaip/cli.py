@@ -126,8 +126,8 @@ def ingest(
         if result.output is not None:
             console.print(f"wrote {counted(len(result.takes), 'take')} to {result.output}", soft_wrap=True)
     if result.errors:
-        if result.output is None and not as_json:
-            say("error", "no input could be read; nothing written")
+        if result.output is None and not as_json and (len(result.errors) > 1 or result.skipped):
+            say("error", "no input could be read; nothing written")  # one bad file's line says it all
         raise typer.Exit(2)
 
 
@@ -182,6 +182,8 @@ def retarget(
     for error in report["errors"]:  # takes skipped, as ingest skips a bad file
         say("error", error["error"])
     if not clips and not pairs:
+        if len(report["errors"]) == 1:  # its line says it all
+            raise typer.Exit(2)
         fail(f"{takes}: no take could be retargeted; nothing written")
     table = Table(title=f"retarget: {takes} (errors in mm)", box=box.SIMPLE_HEAD, pad_edge=False)
     for column in ("take", "actor"):  # folded, not cut: take names often differ only at the end

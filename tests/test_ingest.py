@@ -417,6 +417,20 @@ def test_a_stop_signal_during_a_write_never_renames_it_into_place(tmp_path: Path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["takes.h5"]
 
 
+def test_one_bad_file_is_one_error_line(tmp_path: Path) -> None:
+    """A single unreadable capture printed its error and then "no input could be read; nothing
+    written": two lines for one problem. With several inputs the summary line stays."""
+    (tmp_path / "a.c3d").write_bytes(b"junk")
+    result = runner.invoke(app, ["ingest", str(tmp_path / "a.c3d"), "-o", str(tmp_path / "t.h5")])
+    assert result.exit_code == 2 and result.stderr.splitlines() == [
+        f"error: {tmp_path / 'a.c3d'}: not a C3D file: 4 bytes, shorter than the 512-byte header"]
+    (tmp_path / "b.c3d").write_bytes(b"junk")
+    result = runner.invoke(app, ["ingest", str(tmp_path), "-o", str(tmp_path / "t.h5")])
+    lines = result.stderr.splitlines()
+    assert result.exit_code == 2 and len(lines) == 3 and lines[-1] == "error: no input could be read; nothing written"
+    assert not (tmp_path / "t.h5").exists()
+
+
 def test_unwritable_output_is_a_clean_error(tmp_path: Path) -> None:
     _synthetic_c3d(tmp_path / "spar.c3d", burst=False)
     (tmp_path / "out.h5").mkdir()  # a folder where the takes file goes

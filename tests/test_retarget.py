@@ -232,6 +232,24 @@ def test_an_unwritable_dataset_path_is_refused_before_fitting(tmp_path: Path) ->
         assert single.read_bytes() == b"the user's earlier dataset"
 
 
+def test_one_take_that_cannot_be_fitted_is_one_error_line(tmp_path: Path) -> None:
+    """Its error, then "no take could be retargeted; nothing written": two lines for one problem."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    _, pos = markers_of(sway_motion(6))
+    take = marker_take("take", {"A": pos})
+    take.actors["A"].markerset = take.markerset = "generic"  # labels that match no marker set
+    take.actors["A"].definition = None
+    write_takes(tmp_path / "takes.h5", [take])
+    res = CliRunner().invoke(app, ["retarget", str(tmp_path / "takes.h5"), "--single", str(tmp_path / "ds.h5"),
+                                   "--interaction", str(tmp_path / "duo.h5")])
+    assert res.exit_code == 2 and len(res.stderr.splitlines()) == 1, res.output
+    assert res.stderr.startswith(f"error: {tmp_path / 'takes.h5'}: take 'take', actor 'A': its labels")
+    assert not (tmp_path / "ds.h5").exists()
+
+
 def test_the_fit_report_names_the_point_fitted_worst(tmp_path: Path) -> None:
     """A label put on the wrong marker (RElbowOut tracking the left elbow) raises the clip's RMSE
     a little; the report names the culprit, with its own RMS error, in --json and the table, and
