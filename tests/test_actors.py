@@ -51,6 +51,21 @@ def test_colon_prefixes_subjects_and_props() -> None:
     assert [a.name for a in split_actors(subj).actors] == ["P1"]
 
 
+def test_a_detected_actor_name_can_be_an_hdf5_group(tmp_path) -> None:
+    """A subject named "Red/1" made nested groups in takes.h5 (retarget then found no pair),
+    one named "." the take's own group (an h5py traceback)."""
+    from maaip.data.takes import ActorTake, Clip, Take, read_takes, write_takes
+
+    for subject, name in (("Red/1", "Red-1"), (".", "actor")):
+        capture = _capture([f"{subject}:{n}" for n in PIG.names()])
+        (actor,) = split_actors(capture).actors
+        assert actor.name == name
+        clip = Clip(actor.positions.astype(np.float32), 0.0, 100.0)
+        write_takes(tmp_path / "t.h5", [Take("t", ["mem.c3d"], ["0" * 64], "c3d", "markers", 100.0, 100.0,
+                                             PIG.name, {actor.name: ActorTake(actor.labels, PIG.name, [clip])})])
+        assert list(read_takes(tmp_path / "t.h5")[0].actors) == [name]
+
+
 def test_generic_fallback_skips_rigid_props() -> None:
     t = 60
     rng = np.random.default_rng(1)

@@ -210,6 +210,13 @@ def _build_actor(capture: Capture, name: str, prefix: str, columns: list[int], m
     )
 
 
+def _actor_name(prefix: str) -> str:
+    """A detected label prefix as an actor name that can be one HDF5 group in takes.h5 (a label
+    ``Red/1:HeadL`` nested groups, ``.:HeadL`` named the take's own group)."""
+    name = prefix.replace("/", "-").replace("\0", "")
+    return name if name.strip(". ") else DEFAULT_ACTOR
+
+
 def split_actors(
     capture: Capture,
     markerset: MarkerSet | None = None,
@@ -255,7 +262,7 @@ def split_actors(
     elif any(ms is not None for ms in detected.values()):
         for prefix, ms in detected.items():
             if ms is not None:
-                chosen.append(_build_actor(capture, prefix or DEFAULT_ACTOR, prefix, groups[prefix], ms, residuals))
+                chosen.append(_build_actor(capture, _actor_name(prefix), prefix, groups[prefix], ms, residuals))
             else:
                 objects.append(prefix)
     elif markerset is not None:
@@ -266,7 +273,7 @@ def split_actors(
             if len(groups) > 1 and (len(cols) < 2 or _is_rigid(capture.positions[:, cols])):
                 objects.append(prefix)
             else:
-                chosen.append(_build_actor(capture, prefix or DEFAULT_ACTOR, prefix, cols, None, residuals))
+                chosen.append(_build_actor(capture, _actor_name(prefix), prefix, cols, None, residuals))
     if not chosen:
         raise ActorError(f"{capture.source}: no actor found (every label group is a rigid object)")
 
