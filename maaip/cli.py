@@ -38,6 +38,11 @@ def _root(
                                           help="Print maaip's version and exit.")] = False,
 ) -> None:
     """maaip: ingest -> retarget -> train -> report."""
+    from maaip.gl import setting_problem
+
+    problem = setting_problem()  # before any command imports mujoco, which would end in a traceback
+    if problem:
+        fail(problem)
 
 
 def say(label: str, message: str) -> None:

@@ -119,3 +119,28 @@ def test_osmesa_software_fallback_renders_both_fighters(tmp_path) -> None:
     assert frame.std() > 20, "frame is blank"
     masks = _pixels(frame)
     assert masks["blue"].sum() > 150 and masks["orange"].sum() > 150
+
+
+def test_a_mujoco_gl_that_cannot_render_here_is_one_line(tmp_path) -> None:
+    """MUJOCO_GL=bogus stopped mujoco's import (a RuntimeError traceback, in simulate too), and
+    MUJOCO_GL=glfw without a display ended in mujoco.FatalError: each is one line, exit 2."""
+    from typer.testing import CliRunner
+
+    from maaip.cli import app
+
+    bogus = CliRunner().invoke(app, ["simulate", "--seconds", "0.1"], env={"MUJOCO_GL": "bogus"})
+    assert bogus.exit_code == 2 and bogus.stderr.splitlines() == [
+        "error: MUJOCO_GL='bogus' is not an OpenGL backend mujoco knows; set MUJOCO_GL=egl (or osmesa, "
+        "software) for rendering without a display, or unset it"]
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        pytest.skip("a display is there: GLFW can render")
+    scene = build_scene(2, 1.5)
+    np.save(tmp_path / "q.npy", np.repeat(scene.default_qpos()[scene.qpos_index][None], 2, axis=0))
+    script = ("import numpy as np, maaip.eval.render as r\n"
+              f"r.render_states(np.load({str(tmp_path / 'q.npy')!r}), {str(tmp_path / 'frames')!r}, "
+              f"width={W}, height={H})\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env={**env, "MUJOCO_GL": "glfw"}, timeout=120)
+    assert proc.returncode == 1 and "RenderError: offscreen OpenGL (glfw) is not available" in proc.stderr
+    assert "GLFWError" not in proc.stderr and not (tmp_path / "frames").exists()

@@ -30,28 +30,18 @@ that is there already is replaced only if it holds nothing but such frames.
 
 from __future__ import annotations
 
-import ctypes.util
 import os
 import re
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from maaip.gl import choose_backend
 
-def _choose_gl_backend() -> str:
-    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if requested in ("egl", "osmesa", "glfw", "glx"):
-        return "glfw" if requested == "glx" else requested
-    if ctypes.util.find_library("EGL"):
-        return "egl"
-    if ctypes.util.find_library("OSMesa"):
-        return "osmesa"
-    return "egl"  # fails below with an install hint
-
-
-GL_BACKEND = _choose_gl_backend()
+GL_BACKEND = choose_backend()
 os.environ.setdefault("MUJOCO_GL", GL_BACKEND)
 if GL_BACKEND in ("egl", "osmesa"):
     # mujoco refuses a PYOPENGL_PLATFORM that names the other backend (e.g. one inherited from a
@@ -143,8 +133,12 @@ def _gl_context(width: int, height: int):  # noqa: ANN202  (a backend-specific c
             from mujoco.osmesa import GLContext
         else:
             from mujoco.glfw import GLContext
-        context = GLContext(width, height)
-        context.make_current()
+        with warnings.catch_warnings(record=True) as caught:  # GLFW warns (no display) where others raise
+            warnings.simplefilter("always")
+            context = GLContext(width, height)
+            context.make_current()
+        if GL_BACKEND == "glfw" and caught:
+            raise RuntimeError(str(caught[0].message))
     except Exception as exc:  # noqa: BLE001  (any backend failure: one actionable line)
         detail = " ".join(str(exc).split()) or type(exc).__name__
         raise RenderError(
@@ -174,7 +168,12 @@ class OffscreenRenderer:
         self.model = model
         self.width, self.height = width, height
         self._gl = _gl_context(width, height)
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        try:
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        except mujoco.FatalError as exc:  # e.g. MUJOCO_GL=glfw without a display: no GL was loaded
+            self._gl.free()
+            raise RenderError(f"OpenGL ({GL_BACKEND}) could not render: {' '.join(str(exc).split())}. Without a "
+                              "display set MUJOCO_GL=egl (or osmesa)") from None
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._scene = mujoco.MjvScene(model, maxgeom=2000)
         # Shadows cost about 2/3 of a software-rendered (llvmpipe) frame.
