@@ -89,11 +89,14 @@ def ingest(
                 say("error", error["error"])
             elif summary is not None and not as_json:  # (neither: a file skipped, said below)
                 table = Table(title=f"{summary.name} ({summary.format}, {summary.source})")
-                for column in ("actors", "frames in", "frames out", "clips", "removed (frames)"):
-                    table.add_column(column)
+                for column in ("actors", "frames in", "frames out", "clips", "removed (frames)",
+                               "flagged (samples)", "filled"):
+                    table.add_column(column, overflow="fold")
                 removed = ", ".join(f"{k} {v}" for k, v in summary.removed.items() if v) or "none"
+                flagged = ", ".join(f"{k} {v}" for k, v in summary.flagged.items() if v) or "none"
                 table.add_row(", ".join(summary.actors), f"{summary.frames_in} @ {summary.rate_in:g} Hz",
-                              f"{summary.frames_out} @ {summary.rate_out:g} Hz", str(summary.clips), removed)
+                              f"{summary.frames_out} @ {summary.rate_out:g} Hz", str(summary.clips), removed,
+                              flagged, str(summary.filled))
                 tables.append(table)
 
         try:
@@ -109,17 +112,8 @@ def ingest(
         for skipped in result.skipped:
             say("note", f"{skipped['why']}: skipped")
         for summary in result.takes:
-            for note in summary.notes:  # what the file itself says or lacks (a header's frame count...)
+            for note in summary.notes:  # what the file says or lacks, and what became of the take
                 say("note", f"{summary.name} ({summary.source}): {note}")
-            if not summary.clips:
-                say("note", f"{summary.name} ({summary.source}) kept no clip of its {summary.frames_in} frames; "
-                            "retarget has nothing to fit in it")
-            for actor in summary.unmapped:
-                say("note", f"{summary.name} ({summary.source}): the labels of {actor} match no marker set, so "
-                            "retarget cannot place them: ingest with --markerset FILE.toml")
-            if summary.rate_in < summary.rate_out:
-                say("note", f"{summary.name} ({summary.source}) was captured at {summary.rate_in:g} Hz, below "
-                            f"{summary.rate_out:g} Hz: its clips are interpolated up (no motion detail added)")
         from maaip.sim.scene import POLICY_HZ
 
         if rate != POLICY_HZ and result.takes:

@@ -21,7 +21,7 @@ from test_readers_c3d import write_c3d as write_raw_c3d  # writes what our write
 
 runner = CliRunner()
 TAKE_KEYS = {"name", "source", "format", "actors", "rate_in", "rate_out", "frames_in", "frames_out", "clips", "removed",
-             "unmapped", "notes"}
+             "flagged", "filled", "unmapped", "notes"}
 
 
 def _synthetic_c3d(path: Path, seconds: float = 4.0, burst: bool = True) -> np.ndarray:
@@ -51,6 +51,11 @@ def test_cli_json_on_a_synthetic_two_fighter_capture(tmp_path: Path) -> None:
     clip = stored.actors["A"].clips[0]
     assert clip.positions.shape == (120, 44, 3) and clip.rate == 30.0 and clip.t0 == 0.0
     assert stored.report["flagged_samples"]["speed"] >= 12
+    # What the flying-marker rules did reaches the user (the table read "none": no frame was removed).
+    assert take["flagged"] == stored.report["flagged_samples"] and take["filled"] == stored.report["filled_samples"]
+    table = runner.invoke(app, ["ingest", str(tmp_path / "spar.c3d"), "-o", str(out), "--max-gap-ms", "80"],
+                          env={"COLUMNS": "200"})
+    assert f"speed {take['flagged']['speed']}" in table.stdout
     assert stored.report["thresholds"]["max_gap_s"] == pytest.approx(0.08)
     with h5py.File(out) as h5:
         assert json.loads(h5.attrs["settings"])["cleaning"]["max_gap_s"] == pytest.approx(0.08)
@@ -77,6 +82,11 @@ def test_a_capture_slower_than_the_output_rate_is_named_as_interpolated(tmp_path
     assert result.exit_code == 0, result.output
     stderr = " ".join(result.stderr.split())
     assert "was captured at 20 Hz, below 30 Hz: its clips are interpolated up" in stderr
+    # --json and the takes file say it too (only the table's notes did).
+    as_json = runner.invoke(app, ["ingest", str(tmp_path / "slow.c3d"), "-o", str(tmp_path / "t.h5"), "--json"])
+    (take,) = json.loads(as_json.stdout)["takes"]
+    assert any("interpolated up" in note for note in take["notes"])
+    assert any("interpolated up" in note for note in read_takes(tmp_path / "t.h5")[0].report["notes"])
     assert "maaip train" not in stderr  # 30 Hz out: nothing to say about the rate for training
     fast = runner.invoke(app, ["ingest", str(tmp_path / "slow.c3d"), "-o", str(tmp_path / "t2.h5"), "--rate", "20"])
     assert fast.exit_code == 0 and "interpolated" not in fast.stderr
@@ -189,9 +199,10 @@ def test_what_a_reader_notices_in_a_file_reaches_the_user(shared_data: Path, tmp
     assert "duplicate_labels.c3d): 12 labels given to several trajectory parts: each joined" in stderr
     result = runner.invoke(app, ["ingest", str(files[1]), "-o", str(tmp_path / "t.h5"), "--json"])
     (take,) = json.loads(result.stdout)["takes"]
-    assert take["notes"] == ["file holds 29 of 1149 declared frames"]
+    assert take["notes"][0] == "file holds 29 of 1149 declared frames"  # then what became of its 29 frames
+    assert take["notes"][1] == "kept no clip of its 29 frames; retarget has nothing to fit in it"
     (written,) = read_takes(tmp_path / "t.h5")
-    assert written.report["notes"] == ["file holds 29 of 1149 declared frames"]
+    assert written.report["notes"] == take["notes"]
 
 
 @pytest.mark.shared

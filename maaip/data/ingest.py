@@ -109,7 +109,9 @@ class TakeSummary:
     frames_in: int
     frames_out: int
     clips: int
-    removed: dict[str, int]
+    removed: dict[str, int]  # frames each rule removed
+    flagged: dict[str, int]  # samples (marker x frame) each detector flagged: filled, or gaps that cut clips
+    filled: int  # samples filled (short gaps and flagged samples)
     unmapped: list[str]  # actors whose labels match no marker set (retarget cannot place them)
     notes: list[str] = field(default_factory=list)  # what the readers and the take assembly noticed
 
@@ -279,6 +281,15 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
     if reference:
         removed["reference_pose"] = int(reference)
     frames_out = sum(c.n_frames for c in next(iter(actor_takes.values())).clips) if actor_takes else 0
+    unmapped = [n for n, a in actor_takes.items() if kind == "markers" and a.markerset == GENERIC]
+    # What the user should know of the take, said once here: printed, in --json and in takes.h5.
+    if not cleaning.clips:
+        notes.append(f"kept no clip of its {frames_in} frames; retarget has nothing to fit in it")
+    notes.extend(f"the labels of {name} match no marker set, so retarget cannot place them: ingest with "
+                 "--markerset FILE.toml" for name in unmapped)
+    if rate < config.rate_out:
+        notes.append(f"was captured at {float(rate):g} Hz, below {config.rate_out:g} Hz: its clips are "
+                     "interpolated up (no motion detail added)")
     report.update(cleaning.report())
     report["removed"] = removed
     report["thresholds"] = cleaning_cfg.to_dict()
@@ -290,8 +301,8 @@ def ingest_take(spec: TakeSpec, config: IngestConfig | None = None,
     summary = TakeSummary(name=spec.name, source=source, format=fmt, actors=list(actor_takes), rate_in=float(rate),
                           rate_out=float(config.rate_out), frames_in=int(frames_in), frames_out=int(frames_out),
                           clips=len(cleaning.clips), removed=removed,
-                          unmapped=[n for n, a in actor_takes.items() if kind == "markers" and a.markerset == GENERIC],
-                          notes=list(notes))
+                          flagged={k: int(v) for k, v in cleaning.samples_flagged.items()},
+                          filled=int(report["filled_samples"]), unmapped=unmapped, notes=list(notes))
     return IngestedTake(take, summary, cleaning)
 
 
