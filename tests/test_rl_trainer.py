@@ -151,6 +151,11 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
 
     # A last.pt cut short names the newest snapshot, and --resume goes on from a snapshot (it took
     # the file for a run folder: "iter_000002.pt: cannot write: it is a file, not a folder").
+    early = run_dir / "checkpoints" / "iter_000002.pt"
+    ahead = CliRunner().invoke(app, ["train", "--resume", str(early), "--iterations", "5"])
+    assert ahead.exit_code == 2 and (f"{early}: the run's last.pt is at iteration 4, past this snapshot's 2; going "
+                                     "on from the snapshot would drop iterations 3-4") in " ".join(ahead.stderr.split())
+    assert load_policy(run_dir).iteration == 4  # nothing changed
     with open(run_dir / "checkpoints" / "last.pt", "r+b") as handle:
         handle.truncate(4096)
     snapshot = run_dir / "checkpoints" / "iter_000004.pt"

@@ -14,7 +14,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
-from maaip.rl.checkpoint import checkpoint_dir, find_checkpoint, require_trained_datasets
+from maaip.rl.checkpoint import (LAST, CheckpointError, checkpoint_dir, find_checkpoint, load_checkpoint,
+                                  require_trained_datasets)
 from maaip.rl.config import ConfigError, TrainConfig, load_toml, preset, to_dict
 from maaip.rl.demos import DemonstrationError, Demonstrations, load_demonstrations
 from maaip.rl.trainer import Trainer, TrainError, TrainSummary, resolve_resume
@@ -89,6 +90,22 @@ def refuse_edited_config(run_dir: Path, saved: TrainConfig, used: TrainConfig, s
                          f"{path}{hint}; nothing changed")
 
 
+def refuse_dropping_progress(snapshot: Path, iteration: int) -> None:
+    """Going on from a snapshot rewrites last.pt and cuts metrics.csv after it: refused while the
+    run's last.pt still loads and is further on (it would be lost without a word)."""
+    last = snapshot.parent / LAST
+    if last.resolve() == snapshot.resolve() or not last.is_file():
+        return
+    try:
+        done = int(load_checkpoint(last, mmap=True)["iteration"])
+    except CheckpointError:  # cut short or damaged: the snapshot is what is left
+        return
+    if done > iteration:
+        raise TrainError(f"{snapshot}: the run's {last.name} is at iteration {done}, past this snapshot's "
+                         f"{iteration}; going on from the snapshot would drop iterations {iteration + 1}-{done} "
+                         f"(move {last} away first to do so); nothing changed")
+
+
 def interaction_paths(opts: TrainOptions) -> list[str]:
     per_fighter = [opts.interaction_0, opts.interaction_1]
     if any(per_fighter):
@@ -115,10 +132,11 @@ def build_trainer(opts: TrainOptions, progress: Callable[[dict], None] | None = 
                              "config.toml (only --iterations, --device and the dataset paths may change); "
                              "start a new run with --out for other settings")
         config, state = resolve_resume(resume)  # a file that is no checkpoint is named as such first
-        if resume.is_file():  # a snapshot: the run goes on from it (last.pt cut short, or a step back)
+        if resume.is_file():  # a snapshot: the run goes on from it (last.pt cut short, say)
             if resume.parent.name != "checkpoints":
                 raise TrainError(f"{resume}: --resume takes a run folder, or a snapshot in its checkpoints/ folder")
             run_dir = resume.parent.parent
+            refuse_dropping_progress(resume, int(state["iteration"]))
         run = config.run
         done = int(state["iteration"])
         if opts.iterations is not None and opts.iterations <= done:
