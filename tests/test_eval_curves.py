@@ -59,9 +59,11 @@ def test_explicit_columns_and_errors(tmp_path) -> None:
 
 
 def test_group_columns_first_match_wins() -> None:
-    groups = dict(group_columns(["iteration", "dm_reward", "dm_loss", "dm_acc_agent", "di0_logit_demo", "kl"]))
+    groups = dict(group_columns(["iteration", "dm_reward", "dm_loss", "dm_acc_agent", "di0_logit_demo", "kl",
+                                 "time_disc_reward", "time_disc_update", "time_env"]))
     assert groups == {"returns and rewards": ["dm_reward"], "discriminators": ["dm_acc_agent", "di0_logit_demo"],
-                      "losses": ["dm_loss"]}
+                      "losses": ["dm_loss"],
+                      "time per iteration (s)": ["time_disc_reward", "time_disc_update", "time_env"]}
 
 
 def test_a_binary_file_is_not_a_metrics_csv(tmp_path) -> None:

@@ -29,6 +29,9 @@ from maaip.data.takes import atomic_path
 from maaip.errors import MaaipError, one_line, require_suffix
 
 DEFAULT_GROUPS: tuple[tuple[str, str], ...] = (
+    # First: time_disc_reward / time_disc_update (seconds) fell in the reward and discriminator
+    # panels, squashing the accuracies' 0..1 under a 7 s axis.
+    ("time per iteration (s)", r"^time_"),
     ("returns and rewards", r"return|reward"),
     ("episode length", r"episode_length"),
     ("falls", r"fall|blowup"),
