@@ -33,10 +33,20 @@ def test_simulate_rejects_an_unknown_action_mode_with_one_line_and_exit_2() -> N
 
 
 def test_simulate_names_the_value_out_of_range() -> None:
-    for args, message in ((["--envs", "0"], "--envs must be >= 1, got 0"), (["--seconds", "0"], "--seconds must be > 0, got 0"),
+    for args, message in ((["--envs", "0"], "--envs must be >= 1, got 0"), (["--seconds", "0"], "--seconds must be > 0 and at most 3600, got 0"),
                           (["--threads", "-1"], "Invalid value for '--threads'"),  # was taken
-                          (["--spacing", "nan"], "--spacing must be a distance in metres, 0 or more, got nan"),
+                          (["--spacing", "nan"], "--spacing must be a distance in metres, 0.6 or more"),
+                          # overlapping fighters read 395 kN of damage; an unbounded bout ran until killed
+                          (["--spacing", "0"], "(closer, the fighters overlap at the start), got 0"),
+                          (["--seconds", "1e9"], "--seconds must be > 0 and at most 3600, got 1e+09"),
                           (["--action-scale", "-1"], "Invalid value for '--action-scale'")):
         result = runner.invoke(app, ["simulate", "--envs", "1", "--seconds", "0.1", *args])
         assert result.exit_code == 2, (args, result.output)
         assert message in result.output and "Traceback" not in result.output
+
+
+def test_the_closest_start_is_trainings() -> None:
+    from maaip.rl.config import MIN_START_SEPARATION
+    from maaip.sim.bout import MIN_SPACING
+
+    assert MIN_SPACING == MIN_START_SEPARATION

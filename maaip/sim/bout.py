@@ -13,6 +13,13 @@ from maaip.sim.env import EnvConfig, FightEnv
 from maaip.sim.scene import POLICY_HZ
 
 
+#: Closest start (m, pelvis to pelvis): nearer, the default poses overlap and the first step
+#: reads hundreds of kN of "damage" (as rl.config.MIN_START_SEPARATION for training's starts).
+MIN_SPACING = 0.6
+#: Longest bout (simulated seconds): a speed check, not a job that runs until killed.
+MAX_SECONDS = 3600.0
+
+
 @dataclass(frozen=True)
 class BoutSummary:
     envs: int
@@ -43,10 +50,11 @@ def run_bout(
         raise ValueError(f"actions must be 'random' or 'zero', got {actions!r}")
     if envs < 1:
         raise ValueError(f"--envs must be >= 1, got {envs}")
-    if not seconds > 0:
-        raise ValueError(f"--seconds must be > 0, got {seconds:g}")
-    if not (math.isfinite(spacing) and spacing >= 0):
-        raise ValueError(f"--spacing must be a distance in metres, 0 or more, got {spacing:g}")
+    if not 0 < seconds <= MAX_SECONDS:
+        raise ValueError(f"--seconds must be > 0 and at most {MAX_SECONDS:g}, got {seconds:g}")
+    if not (math.isfinite(spacing) and spacing >= MIN_SPACING):
+        raise ValueError(f"--spacing must be a distance in metres, {MIN_SPACING:g} or more (closer, the fighters "
+                         f"overlap at the start), got {spacing:g}")
     env = FightEnv(envs, seed=seed, config=EnvConfig(spacing=spacing, random_start=False), n_threads=n_threads)
     rng = np.random.default_rng(seed + 1)
     low, high = action_bounds()
