@@ -421,6 +421,9 @@ def test_render_and_imitation_of_a_run(runs, tmp_path) -> None:
     plain = runner.invoke(app, ["report", "imitation", str(runs["none"]), "--envs", "2", "--steps", "40", "--json"])
     assert plain.exit_code == 0, plain.output
     assert json.loads(plain.stdout) == json.loads(json.dumps(report))
+    swapped = runner.invoke(app, ["report", "imitation", str(runs["none"]), "--interaction", str(runs["ds"])])
+    assert swapped.exit_code == 2 and f"{runs['ds']}: is a single dataset, expected the interaction one" in " ".join(
+        swapped.stderr.split())  # it read "is an single dataset"
 
 
 def test_a_fall_can_restart_the_scene_so_that_every_episode_lasts_its_length(runs, tmp_path) -> None:

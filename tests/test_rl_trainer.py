@@ -252,7 +252,9 @@ def test_cli_names_a_bad_option_value(datasets, tmp_path: Path) -> None:
     cases = [(["--device", "tpu"], "run.device must be cpu, cuda or cuda:N, got 'tpu'"),  # was torch's traceback
              (["--envs", "0"], "run.n_envs must be >= 1, got 0"),
              (["--iterations", "-3"], "run.iterations must be >= 0, got -3"),
-             (["--seed", "-1"], "Invalid value for '--seed'")]  # was numpy's traceback
+             (["--seed", "-1"], "Invalid value for '--seed'"),  # was numpy's traceback
+             # it said "--interaction-0 and --interaction-1 go together", where -1 was not the mistake
+             (["--interaction-0", str(duo)], "give either --interaction or --interaction-0/--interaction-1, not both")]
     for args, message in cases:
         result = CliRunner().invoke(app, ["train", "--single", str(ds), "--interaction", str(duo), *args,
                                           "--out", str(tmp_path / "run")])

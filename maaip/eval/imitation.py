@@ -623,7 +623,8 @@ def report_imitation_run(run: Path | str, single: Path | str | None = None, inte
     for path, expected in ((single, "single"), (interaction, "interaction")):
         kind = dataset_kind(path)
         if kind != expected:
-            raise MaaipError(f"{path}: is an {kind} dataset, expected the {expected} one "
+            article = "an" if kind[0] in "aeiou" else "a"  # "an single dataset" read wrong
+            raise MaaipError(f"{path}: is {article} {kind} dataset, expected the {expected} one "
                              f"(--single ds.h5 --interaction duo.h5)")
     from maaip.data.datasets import read_interaction, read_single, require_policy_rate
     from maaip.eval.reports import rollout_run

@@ -109,10 +109,10 @@ def refuse_dropping_progress(snapshot: Path, iteration: int) -> None:
 def interaction_paths(opts: TrainOptions) -> list[str]:
     per_fighter = [opts.interaction_0, opts.interaction_1]
     if any(per_fighter):
-        if not all(per_fighter):
-            raise TrainError("--interaction-0 and --interaction-1 go together")
         if opts.interaction:
             raise TrainError("give either --interaction or --interaction-0/--interaction-1, not both")
+        if not all(per_fighter):
+            raise TrainError("--interaction-0 and --interaction-1 go together")
         return [opts.interaction_0, opts.interaction_1]
     if not opts.interaction:
         raise TrainError("an interaction dataset is needed (--interaction duo.h5)")
