@@ -18,6 +18,7 @@ from maaip.data.readers import read_capture
 from maaip.data.synth import REASONS, SynthError, clean_markers, make_shadow, make_spar, read_truth, write_take
 from maaip.data.synth.corruption import FLY, MISSING, SWAP
 from maaip.data.synth.motion import foot_sole_heights
+from maaip.errors import MaaipError
 from maaip.sim.humanoid import BODY_NAMES, joint_ranges
 
 REPO = Path(__file__).resolve().parents[1]
@@ -222,6 +223,33 @@ def test_cli_writes_takes_and_rejects_bad_settings(tmp_path):
                                 "--force", "--json"])
     assert again.exit_code == 0, again.output
     assert json.loads(again.stdout)["takes"] == takes  # same seed, same files
+
+
+def test_the_four_files_are_written_as_one_set(tmp_path, monkeypatch):
+    """A Ctrl-C (or a failure) after the first take left a new spar.c3d beside the old truth
+    and shadow files, and a half-made folder that the next run refused without --force."""
+    import maaip.data.synth.take as take_module
+    from maaip.data.synth import synthesize
+
+    synthesize(tmp_path, seconds=6, shadow_seconds=4)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    write_take = take_module.write_take
+
+    def interrupted(take, folder):
+        if take.name == "shadow":
+            raise KeyboardInterrupt
+        return write_take(take, folder)
+
+    monkeypatch.setattr(take_module, "write_take", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        synthesize(tmp_path, seconds=6, shadow_seconds=4, seed=9, overwrite=True)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    monkeypatch.setattr(take_module, "write_take", write_take)
+    (tmp_path / "shadow.c3d").unlink()
+    (tmp_path / "shadow.c3d").mkdir()  # a folder where a file goes: refused before anything is written
+    with pytest.raises(MaaipError, match="shadow.c3d: cannot write: it is a folder, not a file"):
+        synthesize(tmp_path, seconds=6, shadow_seconds=4, seed=9, overwrite=True)
+    assert (tmp_path / "spar.c3d").read_bytes() == before["spar.c3d"]
 
 
 def _detection(c3d_path: Path, truth_path: Path) -> dict[str, float]:

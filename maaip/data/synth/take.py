@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +42,7 @@ from maaip.data.synth import poses as P
 from maaip.data.synth.corruption import REASONS, CorruptionConfig, corrupt
 from maaip.data.synth.ik import body_point_positions
 from maaip.data.synth.markers import MARKERSET, SHADOW_OPTIONAL, SPAR_OPTIONAL, marker_layout, place_markers
-from maaip.data.takes import atomic_path
+from maaip.data.takes import atomic_path, cannot_write, check_writable, make_folder
 from maaip.errors import MaaipError
 
 TRUTH_SCHEMA = "maaip.synth.truth"
@@ -260,14 +262,31 @@ def synthesize(out_dir: str | os.PathLike[str], seconds: float = 20.0, shadow_se
     if there and not overwrite:
         raise SynthError(f"{there[0]}: already exists; nothing written (--force replaces "
                          f"{', '.join(f'{n}.c3d' for n in TAKE_NAMES)} and their truth)")
+    for name in TAKE_NAMES:
+        for path in (folder / f"{name}.c3d", folder / f"{name}{TRUTH_SUFFIX}"):
+            check_writable(path)
     takes = [make_spar(seconds, seed), make_shadow(shadow_seconds, seed)]  # both built before any write
     assert tuple(t.name for t in takes) == TAKE_NAMES
+    # The four files are one set (a capture and the truth that describes it): all are written into
+    # a staging folder first, so a failure or Ctrl-C leaves the folder as it was, not a new
+    # spar.c3d beside an old truth.
+    make_folder(folder)
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=".synth.", suffix=".tmp", dir=folder))
+    except OSError as exc:
+        raise cannot_write(folder, exc, folder=True) from None
     out = []
-    for take in takes:
-        try:
-            c3d_path, truth_path = write_take(take, folder)
-        except OSError as exc:
-            raise SynthError(f"{exc.filename or folder}: cannot write: {exc.strerror or exc}") from None
-        out.append({**take.summary(), "c3d": str(c3d_path), "truth": str(truth_path),
-                    "bytes": c3d_path.stat().st_size + truth_path.stat().st_size})
+    try:
+        for take in takes:
+            try:
+                written = write_take(take, staging)
+            except OSError as exc:
+                raise SynthError(f"{exc.filename or folder}: cannot write: {exc.strerror or exc}") from None
+            c3d_path, truth_path = (folder / p.name for p in written)
+            out.append({**take.summary(), "c3d": str(c3d_path), "truth": str(truth_path),
+                        "bytes": sum(p.stat().st_size for p in written)})
+        for path in sorted(staging.iterdir()):
+            os.replace(path, folder / path.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return out
