@@ -340,7 +340,8 @@ def _print_imitation(report, run: str) -> None:
     for label, cell in rows:
         scores.add_row(label, *("-" if p is None else cell(p) for p in priors))
     console.print(scores)
-    engagement = Table(title=f"engagement (fighters {report.mean_distance_m:.2f} m apart on average)",
+    data_distance = "" if report.data_mean_distance_m is None else f"; the data {report.data_mean_distance_m:.2f} m"
+    engagement = Table(title=f"engagement (fighters {report.mean_distance_m:.2f} m apart on average{data_distance})",
                        caption="thrown: a hand 0.5 m ahead of the pelvis; on target: a glove within 1 cm of "
                                "the opponent's head, torso or pelvis. Counted apart: hooks and short "
                                "punches reach the target without counting as thrown.",

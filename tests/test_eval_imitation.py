@@ -290,6 +290,8 @@ def test_report_scores_rollout_arrays_against_both_datasets(modes) -> None:
     assert report.single.coverage.n_segments == envs * 2 * 2 * 2  # envs x episodes x chunks x fighters
     assert report.single.nearest_neighbour.n_rollout == steps * envs * 2
     assert report.mean_distance_m == pytest.approx(1.0)
+    # Beside it, the data's own (it had none): the pairs stand 0.3-0.9 m apart.
+    np.testing.assert_allclose(report.data_mean_distance_m, np.hypot(*duo.qpos[:, 1, :2].T).mean())
     assert report.to_dict()["interaction"]["classifier"]["n_test"] > 0
     assert len(report.punches_per_minute) == 2 and len(report.data_punches_per_minute) == 2
     np.testing.assert_allclose(report.landed_per_minute, landed_per_minute(rollout.qpos, 30.0, done))

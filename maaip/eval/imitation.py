@@ -516,6 +516,8 @@ class ImitationReport:
     interaction: PriorScore | None
     falls_per_minute: list[float]
     mean_distance_m: float
+    #: the same in the interaction data's paired states (None without it)
+    data_mean_distance_m: float | None
     hits_per_minute: list[float]
     #: Punches thrown per minute by each fighter, and in the interaction data (empty without it).
     punches_per_minute: list[float]
@@ -576,6 +578,8 @@ def imitation_report(rollout: Rollout, single: SingleDataset | None = None, inte
         interaction=interaction_score,
         falls_per_minute=falls_per_minute(rollout.fallen, rollout.rate).tolist(),
         mean_distance_m=mean_fighter_distance(rollout.root_pos),
+        data_mean_distance_m=(None if interaction is None
+                              else mean_fighter_distance(np.asarray(interaction.qpos)[:, None, :, :3])),
         hits_per_minute=hits_per_minute(rollout.dealt, rollout.rate, hit_threshold, rollout.done).tolist(),
         punches_per_minute=punches_per_minute(rollout.obs, rollout.rate, rollout.done).tolist(),
         data_punches_per_minute=[] if interaction is None else dataset_punches_per_minute(interaction).tolist(),
