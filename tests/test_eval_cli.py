@@ -129,6 +129,11 @@ def test_export_bvh_of_either_fighter_recovers_its_joints(datasets, tmp_path) ->
         assert np.abs(got - expected).max() < 1e-3
     result = runner.invoke(app, ["export-bvh", str(datasets["ds"]), "--fighter", "1", "-o", str(tmp_path / "x.bvh")])
     assert result.exit_code == 2 and "--fighter 1 is not in 0" in result.stderr
+    # A clip naming one fighter and --fighter the other: it exported --fighter's without a word.
+    result = runner.invoke(app, ["export-bvh", str(datasets["duo"]), "--clip", "spar/clip000/B", "--fighter", "0",
+                                 "-o", str(tmp_path / "x.bvh")])
+    assert result.exit_code == 2 and "--clip spar/clip000/B is fighter 1, not --fighter 0" in result.stderr
+    assert not (tmp_path / "x.bvh").exists()
     result = runner.invoke(app, ["export-bvh", str(datasets["root"] / "ds.h5"), "-o", str(tmp_path / "s.bvh")])
     assert result.exit_code == 0 and "solo/0" in result.stdout
     before = datasets["ds"].read_bytes()

@@ -100,12 +100,14 @@ def select_motion(path: Path | str, clip: str | None = None) -> SelectedMotion:
 def fighter_of(motion: SelectedMotion, clip: str | None, fighter: int | None) -> int:
     """Which fighter of ``motion`` to use: ``fighter`` if given, else the one ``clip`` names, else 0."""
     n = motion.qpos.shape[1]
+    named = motion.names.index(clip.strip()) if clip is not None and clip.strip() in motion.names else None
     if fighter is not None:
         if not 0 <= fighter < n:
             allowed = "0" if n == 1 else f"0..{n - 1}"
             raise DatasetError(f"{motion.source}: --fighter {fighter} is not in {allowed} "
                                f"({motion.kind} dataset, {n} fighter{'s' if n > 1 else ''} per clip)")
+        if named is not None and named != fighter:  # it exported the other fighter without a word
+            raise DatasetError(f"{motion.source}: --clip {clip.strip()} is fighter {named}, not --fighter {fighter} "
+                               "(give one of the two)")
         return fighter
-    if clip is not None and clip.strip() in motion.names:
-        return motion.names.index(clip.strip())
-    return 0
+    return 0 if named is None else named
