@@ -138,8 +138,15 @@ def test_tiny_run_through_the_cli(datasets, tmp_path: Path) -> None:
     assert [int(r["iteration"]) for r in read_metrics(run_dir)] == [0, 1, 2, 3]
     assert load_policy(run_dir).iteration == 4
 
-    # config.toml edited by hand was ignored on --resume, then overwritten with the checkpoint's settings.
+    # A resume killed before its first checkpoint left config.toml saying its --iterations, which the
+    # next --resume took for the user's edit: the file is written with the checkpoints now.
     unedited = (run_dir / "config.toml").read_text()
+    from maaip.rl.launch import TrainOptions, build_trainer
+
+    build_trainer(TrainOptions(resume=str(run_dir), iterations=50)).logger.close()  # then killed
+    assert (run_dir / "config.toml").read_text() == unedited
+
+    # config.toml edited by hand was ignored on --resume, then overwritten with the checkpoint's settings.
     for edit, message in ((unedited.replace("iterations = 4", "iterations = 6"),
                            "run.iterations = 6 (the checkpoint's: 4); a resumed run keeps its checkpoint's settings"),
                           (unedited.replace("[policy]", "[policy"), "config.toml: invalid TOML")):

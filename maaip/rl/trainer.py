@@ -144,8 +144,8 @@ class Trainer:
         self.logger = RunLogger(self.run_dir, enabled=self.dist.is_main)
         if resume_state is not None:
             self.logger.truncate_after(self.iteration - 1)
-        if self.dist.is_main:
-            save_toml(self.run_dir / "config.toml", cfg)
+        if self.dist.is_main and resume_state is None:
+            save_toml(self.run_dir / "config.toml", cfg)  # a resumed run's: with its next checkpoint
 
     # ------------------------------------------------------------ features
     def _heading_inputs(self) -> np.ndarray:
@@ -553,8 +553,12 @@ class Trainer:
         if not self.dist.is_main:
             return None
         run = self.config.run
-        return save_checkpoint(self.run_dir, self.state_dict(), self.iteration, periodic, run.keep_checkpoints,
+        last = save_checkpoint(self.run_dir, self.state_dict(), self.iteration, periodic, run.keep_checkpoints,
                                run.keep_every)
+        # config.toml says what last.pt holds: written at a resume's start, a session killed before
+        # its first checkpoint left a file that the next --resume took for the user's edit.
+        save_toml(self.run_dir / "config.toml", self.config)
+        return last
 
     # ---------------------------------------------------------------- loop
     def _on_signal(self, signum: int, _frame: object) -> None:
