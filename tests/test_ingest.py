@@ -419,7 +419,9 @@ def test_a_stop_signal_during_a_write_never_renames_it_into_place(tmp_path: Path
 
     script = ("import sys, time\nfrom maaip.data.takes import atomic_path\n"
               f"with atomic_path({str(target)!r}) as tmp:\n"
-              "    tmp.write_text('half a new file'); print('writing', flush=True); time.sleep(60)\n")
+              "    tmp.write_text('half a new file'); print('writing', flush=True)\n"
+              # short sleeps: a signal that lands on a worker thread (numpy's) does not end the main's sleep
+              "    for _ in range(1200): time.sleep(0.05)\n")
     child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     assert child.stdout.readline().strip() == "writing"
     child.send_signal(signal.SIGTERM)
