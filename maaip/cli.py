@@ -32,17 +32,24 @@ def _print_version(asked: bool) -> None:
         raise typer.Exit()
 
 
+def _require_usable_gl() -> None:
+    """Before a command imports mujoco: a MUJOCO_GL it does not know ends that import in a traceback."""
+    from maaip.gl import setting_problem
+
+    problem = setting_problem()
+    if problem:
+        fail(problem)
+
+
 @app.callback()
 def _root(
+    ctx: typer.Context,
     version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
                                           help="Print maaip's version and exit.")] = False,
 ) -> None:
     """maaip: ingest -> retarget -> train -> report."""
-    from maaip.gl import setting_problem
-
-    problem = setting_problem()  # before any command imports mujoco, which would end in a traceback
-    if problem:
-        fail(problem)
+    if ctx.invoked_subcommand != "report":  # the report group decides per report (curves needs no mujoco)
+        _require_usable_gl()
 
 
 def say(label: str, message: str) -> None:
@@ -286,6 +293,12 @@ def export_bvh(
 
 report_app = typer.Typer(help="Reports on trained runs: damage, heading, imitation, curves.", no_args_is_help=True)
 app.add_typer(report_app, name="report", rich_help_panel="Results")
+
+
+@report_app.callback()
+def _report(ctx: typer.Context) -> None:
+    if ctx.invoked_subcommand != "curves":
+        _require_usable_gl()
 
 
 @report_app.command("curves")

@@ -132,6 +132,10 @@ def test_a_mujoco_gl_that_cannot_render_here_is_one_line(tmp_path) -> None:
     assert bogus.exit_code == 2 and bogus.stderr.splitlines() == [
         "error: MUJOCO_GL='bogus' is not an OpenGL backend mujoco knows; set MUJOCO_GL=egl (or osmesa, "
         "software) for rendering without a display, or unset it"]
+    (tmp_path / "metrics.csv").write_text("iteration,return_mean\n0,1.0\n1,2.0\n")
+    curves = CliRunner().invoke(app, ["report", "curves", str(tmp_path / "metrics.csv"), "-o",
+                                      str(tmp_path / "c.png")], env={"MUJOCO_GL": "bogus"})
+    assert curves.exit_code == 0, curves.output  # it needs no mujoco, so the setting does not stop it
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         pytest.skip("a display is there: GLFW can render")
     scene = build_scene(2, 1.5)
