@@ -69,6 +69,8 @@ def require_suffix(output: Path | str, suffixes: str | tuple[str, ...], written_
     """``output`` if it ends in one of ``suffixes`` (any case); else ``error``. A writer that took
     any name would put its format under another one's (``export RUN -o ds.h5`` replaced a dataset
     with ONNX, ``ingest -o RUN/checkpoints/last.pt`` a checkpoint with takes)."""
+    if str(output).endswith(("/", "\\")):  # Path() drops the slash: "-o fighter.onnx/" wrote a file
+        raise error(f"{output}: ends in a slash, as a folder does; {written_as}: give a file name (nothing written)")
     output = Path(output)
     suffixes = (suffixes,) if isinstance(suffixes, str) else suffixes
     if output.suffix.lower() not in suffixes:

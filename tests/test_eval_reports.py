@@ -478,6 +478,8 @@ def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path
         (["render", run, "--frames", "2", "--width", "64", "--height", "48", "-o", str(in_the_way / "frames")],
          f"{in_the_way}: cannot write: it is a file, not a folder"),
         (["export", run, "-o", str(folder)], f"{folder}: cannot write: it is a folder, not a file"),
+        # a slash at the end names a folder: it wrote a file called new.onnx
+        (["export", run, "-o", f"{tmp_path / 'new.onnx'}/"], f"{tmp_path / 'new.onnx'}/: ends in a slash"),
         (["train", "--single", str(runs["ds"]), "--interaction", str(runs["duo"]), "--iterations", "1",
           "--out", str(in_the_way / "run")],
          f"{in_the_way / 'run'}: cannot write: {in_the_way} is a file, not a folder"),
@@ -488,6 +490,7 @@ def test_an_output_path_that_cannot_be_written_is_one_line_exit_2(runs, tmp_path
         assert message in " ".join(result.stderr.split()), (args, result.stderr)
         assert "Traceback" not in result.output
     assert in_the_way.read_bytes() == b"the user's data" and list(folder.iterdir()) == []
+    assert not (tmp_path / "new.onnx").exists()
 
 
 def test_a_run_given_twice_is_refused_before_any_episode(runs, tmp_path) -> None:
