@@ -196,7 +196,7 @@ def test_c3d_writer_edge_cases(tmp_path):
     assert not (tmp_path / "x.c3d").exists()
 
 
-def test_cli_writes_takes_and_rejects_bad_settings(tmp_path):
+def test_cli_writes_takes_and_rejects_bad_settings(tmp_path, monkeypatch):
     runner = CliRunner()
     result = runner.invoke(app, ["synth", "-o", str(tmp_path / "out"), "--seconds", "6", "--shadow-seconds", "4",
                                  "--json"])
@@ -205,6 +205,9 @@ def test_cli_writes_takes_and_rejects_bad_settings(tmp_path):
     assert [t["name"] for t in takes] == ["spar", "shadow"]
     for t in takes:
         assert Path(t["c3d"]).is_file() and Path(t["truth"]).is_file()
+    monkeypatch.chdir(tmp_path)  # where an empty -o would write
+    empty = runner.invoke(app, ["synth", "-o", "", "--seconds", "6", "--shadow-seconds", "4"])
+    assert empty.exit_code == 2 and "-o: give a folder for the takes (it was empty)" in empty.stderr
     bad = runner.invoke(app, ["synth", "-o", str(tmp_path / "bad"), "--seconds", "2"])
     assert bad.exit_code == 2 and "error:" in bad.output and "--seconds" in bad.output
     assert not (tmp_path / "bad").exists()

@@ -254,6 +254,8 @@ def synthesize(out_dir: str | os.PathLike[str], seconds: float = 20.0, shadow_se
     """
     _check_seconds(seconds, 6.0, "sparring take: --seconds")
     _check_seconds(shadow_seconds, 4.0, "shadow take: --shadow-seconds")
+    if not str(out_dir).strip():  # Path("") is the current folder: "-o $UNSET" wrote the takes there
+        raise SynthError("-o: give a folder for the takes (it was empty)")
     folder = Path(out_dir)
     if folder.exists() and not folder.is_dir():
         raise SynthError(f"{folder}: exists and is not a folder")
