@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich import box
@@ -13,6 +13,9 @@ from rich.table import Table
 from rich.text import Text
 
 from maaip.errors import MaaipError, counted
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 app = typer.Typer(
     help="Motion capture of fighters -> clean datasets -> two physics-based fighters (MAAIP).",
@@ -52,6 +55,13 @@ def _root(
         _require_usable_gl()
 
 
+def _progress(as_json: bool) -> Progress:
+    """A transient progress bar on stderr; none for --json or when stderr is no terminal (it left a blank line)."""
+    from rich.progress import Progress
+
+    return Progress(console=err_console, transient=True, disable=as_json or not err_console.is_terminal)
+
+
 def say(label: str, message: str) -> None:
     """One ``error:`` or ``note:`` line on stderr, the label coloured."""
     style = "bold red" if label == "error" else "yellow"
@@ -76,15 +86,13 @@ def ingest(
     """Read captures, split actors, drop contact-loss frames, fill short gaps, resample, write takes.h5."""
     from dataclasses import replace
 
-    from rich.progress import Progress
-
     from maaip.data.cleaning import CleaningConfig
     from maaip.data.ingest import IngestConfig, ingest as run_ingest
 
     config = IngestConfig(rate_out=rate, markerset=markerset,
                           cleaning=replace(CleaningConfig(), max_gap_s=max_gap_ms / 1000.0))
     tables: list[Table] = []
-    with Progress(console=err_console, transient=True, disable=as_json or not err_console.is_terminal) as progress:
+    with _progress(as_json) as progress:
         task = progress.add_task("ingest", total=None)
 
         def on_start(index: int, total: int, name: str) -> None:
@@ -147,8 +155,6 @@ def retarget(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Fit the simulation humanoid to every actor of every take; write the HDF5 training datasets."""
-    from rich.progress import Progress
-
     from maaip.data.datasets import build_interaction, build_single, check_dataset_outputs, write_datasets
     from maaip.data.retarget import retarget_takes
 
@@ -160,7 +166,7 @@ def retarget(
         pair = (names[0], names[1])
     try:
         check_dataset_outputs(single, interaction, takes)
-        with Progress(console=err_console, transient=True, disable=as_json or not err_console.is_terminal) as progress:
+        with _progress(as_json) as progress:
             task = progress.add_task("retarget", total=None)
 
             def on_progress(done: int, total: int, label: str) -> None:

@@ -12,9 +12,10 @@ def counted(n: int, noun: str) -> str:
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
-def one_line(exc: BaseException) -> str:
-    """An exception's message on one line, for quoting in ours (a KeyError's without its quotes)."""
-    text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+def one_line(message: object) -> str:
+    """A (library's) message on one line, for quoting in ours, so errors never carry tracebacks or
+    dumps (a KeyError's without the quotes its str() adds)."""
+    text = message.args[0] if isinstance(message, KeyError) and message.args else message
     return " ".join(str(text).split())
 
 
@@ -36,7 +37,7 @@ def read_toml(path: Path | str, what: str, error: type[MaaipError] = MaaipError)
     except OSError as exc:
         raise error(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: invalid TOML: {' '.join(str(exc).split())}") from None
+        raise error(f"{path}: invalid TOML: {one_line(exc)}") from None
 
 
 def require_file(path: Path | str, error: type[MaaipError] = MaaipError) -> Path:

@@ -30,6 +30,7 @@ import numpy as np
 
 from maaip.data.capture import Capture
 from maaip.data.markersets import MIN_PRECISION, MarkerSet, builtin_markersets, detect_markerset, split_label
+from maaip.data.takes import group_name_problem
 from maaip.errors import MaaipError
 
 #: Marker set name of an actor whose labels match no known marker set.
@@ -113,7 +114,8 @@ def _subject_prefixes(capture: Capture) -> list[str]:
     return sorted(prefixes, key=len, reverse=True)  # longest first: "A_B:" before "A_"
 
 
-def _strip_separator(prefix: str) -> str:
+def strip_separator(prefix: str) -> str:
+    """A label prefix without its trailing separators: how a prefix names a group of labels."""
     return prefix.rstrip(":_- ").strip()
 
 
@@ -126,7 +128,7 @@ def group_labels(labels: list[str], candidate_names: set[str], subject_prefixes:
         prefix = None
         for p in subject_prefixes:
             if label.startswith(p):
-                prefix = _strip_separator(p)
+                prefix = strip_separator(p)
                 break
         if prefix is None:
             if ":" in label:
@@ -214,7 +216,7 @@ def _actor_name(prefix: str) -> str:
     """A detected label prefix as an actor name that can be one HDF5 group in takes.h5 (a label
     ``Red/1:HeadL`` nested groups, ``.:HeadL`` named the take's own group)."""
     name = prefix.replace("/", "-").replace("\0", "")
-    return name if name.strip(". ") else DEFAULT_ACTOR
+    return DEFAULT_ACTOR if group_name_problem(name) else name
 
 
 def split_actors(
@@ -252,12 +254,12 @@ def split_actors(
     objects: list[str] = []
     if actors and all(prefix is not None for _, prefix in actors):
         for name, prefix in actors:
-            key = _strip_separator(prefix or "")
+            key = strip_separator(prefix or "")
             if key not in groups:
                 raise ActorError(f"{capture.source}: no labels with actor prefix {prefix!r} "
                                  f"(prefixes: {', '.join(repr(p) for p in groups if p) or 'none'})")
             chosen.append(_build_actor(capture, name, key, groups[key], detected[key], residuals))
-        wanted = {_strip_separator(p or "") for _, p in actors}
+        wanted = {strip_separator(p or "") for _, p in actors}
         objects = [p for p in groups if p not in wanted]
     elif any(ms is not None for ms in detected.values()):
         for prefix, ms in detected.items():

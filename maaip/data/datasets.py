@@ -285,7 +285,7 @@ def _open(path: Path | str, schema: str) -> tuple[h5py.File, dict[str, Any]]:
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
-        raise DatasetError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
+        raise DatasetError(f"{path}: not a readable HDF5 file ({one_line(exc)})") from None
     attrs = _read_attrs(h5)
     problem = None
     if attrs.get("schema") != schema:
@@ -357,11 +357,12 @@ def read_interaction(path: Path | str) -> InteractionDataset:
     h5, attrs = _open(path, SCHEMA_INTERACTION)
     with h5:
         try:
-            pairs = [(_read_clip(path, h5["pairs"][k]["fighter0"]), _read_clip(path, h5["pairs"][k]["fighter1"]))
-                     for k in sorted(h5["pairs"])]
-            for k, (a, b) in zip(sorted(h5["pairs"]), pairs):
+            pairs = []
+            for k in sorted(h5["pairs"]):
+                a, b = (_read_clip(path, h5["pairs"][k][f"fighter{i}"]) for i in (0, 1))
                 if a.n_frames != b.n_frames:
                     raise DatasetError(f"{path}: pair {k}: fighter0 has {a.n_frames} frames, fighter1 {b.n_frames}")
+                pairs.append((a, b))
             tr = h5["transitions"]
             obs = _checked(path, tr, "obs", (2, None, FULL_SIZE))
             n = obs.shape[1]

@@ -43,8 +43,9 @@ import numpy as np
 from maaip.data.actors import GENERIC, Actor, split_actors
 from maaip.data.capture import NotMarkerData
 from maaip.data.cleaning import CleaningConfig, CleaningResult, clean_take, leading_reference_frames
-from maaip.data.manifest import CAPTURE_EXTENSIONS, MIN_CAPTURE_RATE, TakeSpec, discover_inputs, rate_problem
+from maaip.data.manifest import CAPTURE_EXTENSIONS, TakeSpec, discover_inputs
 from maaip.data.markersets import MarkerSet, load_markerset
+from maaip.data.readers import MIN_CAPTURE_RATE, rate_problem
 from maaip.data.resample import CUTOFF_FRACTION, resample_positions, resample_rotations
 from maaip.data.takes import HDF5_SUFFIXES, ActorTake, Clip, Take, write_takes
 from maaip.errors import MaaipError, counted, require_distinct, require_suffix
@@ -339,22 +340,13 @@ def ingest(
             on_start(k, len(specs), spec.name)
         try:
             done = ingest_take(spec, config, markerset)
-        except NotMarkerData as exc:
-            if spec.found_in_folder:  # a QTM companion export beside the 3D one: not an error
-                skipped.append({"source": spec.files[0].as_posix(), "why": str(exc)})
-                if on_done:
-                    on_done(None, None)
-                continue
-            error = {"source": spec.files[0].as_posix(), "error": str(exc)}  # named by the user
-            errors.append(error)
-            if on_done:
-                on_done(None, error)
-            continue
         except MaaipError as exc:
-            error = {"source": " + ".join(Path(f).as_posix() for f in spec.files), "error": str(exc)}
-            errors.append(error)
+            source = " + ".join(Path(f).as_posix() for f in spec.files)
+            # A QTM companion export met beside the 3D one is skipped; named by the user, an error.
+            skip = isinstance(exc, NotMarkerData) and spec.found_in_folder
+            (skipped if skip else errors).append({"source": source, ("why" if skip else "error"): str(exc)})
             if on_done:
-                on_done(None, error)
+                on_done(None, None if skip else errors[-1])
             continue
         name, n = done.take.name, 1
         while name in used:  # two files with one stem in different folders

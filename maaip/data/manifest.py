@@ -58,8 +58,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from maaip.data.actors import strip_separator
 from maaip.data.markersets import BUILTIN_NAMES
-from maaip.data.readers import normalize_units, normalize_up_axis
+from maaip.data.readers import normalize_units, normalize_up_axis, rate_problem
+from maaip.data.takes import group_name_problem
 from maaip.errors import MaaipError, read_toml
 
 MANIFEST_NAME = "captures.toml"
@@ -148,31 +150,6 @@ def _fail(path: Path, where: str, problem: str) -> ManifestError:
     return ManifestError(f"{path}: {where + ': ' if where else ''}{problem}")
 
 
-#: Slowest capture rate taken (Hz); a slower one is a typo, usually a frame time (1/120 s = 0.00833).
-MIN_CAPTURE_RATE = 1.0
-
-
-def rate_problem(value: float) -> str | None:
-    """Why ``value`` is no capture rate in Hz (below :data:`MIN_CAPTURE_RATE`), or None."""
-    if value >= MIN_CAPTURE_RATE:
-        return None
-    return (f"{value:g} Hz is below {MIN_CAPTURE_RATE:g} Hz; a rate is frames per second, and {value:g} looks "
-            f"like a frame time in seconds (1/{value:g} = {1.0 / value:.6g} Hz)")
-
-
-def group_name_problem(name: str) -> str | None:
-    """Why ``name`` cannot be one HDF5 group name (takes.h5 stores each take and actor as one), or None."""
-    if not name.strip():
-        return "may not be empty"
-    if name in (".", ".."):
-        return f"may not be {name!r}"  # HDF5 reads it as a path: the group itself or its parent
-    if "/" in name:
-        return "may not contain '/'"
-    if "\0" in name:
-        return "may not contain a NUL character"  # HDF5 would cut the name there
-    return None
-
-
 def _options(raw: dict[str, Any], path: Path, where: str) -> dict[str, Any]:
     """Validate and normalise the option keys present in ``raw``."""
     out: dict[str, Any] = {}
@@ -226,11 +203,6 @@ def _actor_name_from_prefix(prefix: str) -> str:
     return prefix.rstrip(":_- ") or prefix
 
 
-def _label_group(prefix: str) -> str:
-    # How split_actors matches a prefix to a label group: its trailing separators do not count.
-    return prefix.rstrip(":_- ").strip()
-
-
 def _checked(actors: tuple[ActorSpec, ...], path: Path, where: str) -> tuple[ActorSpec, ...]:
     """``actors`` if each name can be an HDF5 group and no two take the same labels."""
     for actor in actors:
@@ -242,7 +214,7 @@ def _checked(actors: tuple[ActorSpec, ...], path: Path, where: str) -> tuple[Act
     for actor in actors:
         if actor.prefix is None:
             continue
-        other = taken.setdefault(_label_group(actor.prefix), actor)
+        other = taken.setdefault(strip_separator(actor.prefix), actor)
         if other is not actor:  # both would get every label and no frame would survive cleaning
             labels = repr(actor.prefix) if actor.prefix == other.prefix else f"{other.prefix!r} and {actor.prefix!r}"
             raise _fail(path, where, f"actors {other.name!r} and {actor.name!r} both take the labels {labels} "
@@ -509,11 +481,8 @@ __all__ = [
     "ActorSpec",
     "CAPTURE_EXTENSIONS",
     "MANIFEST_NAME",
-    "MIN_CAPTURE_RATE",
     "ManifestError",
     "TakeSpec",
     "discover_inputs",
-    "group_name_problem",
     "load_manifest",
-    "rate_problem",
 ]

@@ -55,7 +55,7 @@ def edge_padding(rate_in: float, rate_out: float, cutoff_fraction: float = CUTOF
     """Samples of odd extension the filter gets at each end of a clip: ``EDGE_PERIODS`` periods
     of its cutoff. scipy's default (``3 (2 n_sections + 1)`` = 15 samples) is too short for the
     filter to settle at high capture rates: a clip's first and last frames came out 1.6 mm off
-    at 200 Hz, 30 mm at 1000 Hz (a 1 Hz, 30 cm swing); with this padding the filter adds 0.01 mm."""
+    at 200 Hz, 30 mm at 1000 Hz (a 1 Hz, 30 cm swing); with it, under 0.2 mm (tests/test_resample.py)."""
     return int(np.ceil(EDGE_PERIODS * rate_in / (cutoff_fraction * rate_out / 2.0)))
 
 

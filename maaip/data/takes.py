@@ -83,6 +83,19 @@ class Take:
     report: dict[str, Any] = field(default_factory=dict)
 
 
+def group_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot be one HDF5 group name (takes.h5 stores each take and actor as one), or None."""
+    if not name.strip():
+        return "may not be empty"
+    if name in (".", ".."):
+        return f"may not be {name!r}"  # HDF5 reads it as a path: the group itself or its parent
+    if "/" in name:
+        return "may not contain '/'"
+    if "\0" in name:
+        return "may not contain a NUL character"  # HDF5 would cut the name there
+    return None
+
+
 def cannot_write(target: Path, exc: OSError, folder: bool = False) -> OutputError:
     """The one-line error for an unwritable ``target`` (a file, or a ``folder``), naming the file
     that stands where a folder should (the usual cause: ``--out ds.h5``)."""
@@ -243,7 +256,7 @@ def read_takes(path: Path | str) -> list[Take]:
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
-        raise MaaipError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
+        raise MaaipError(f"{path}: not a readable HDF5 file ({one_line(exc)})") from None
     with h5:
         if h5.attrs.get("schema") != SCHEMA:
             raise MaaipError(f"{path}: not a maaip takes file (schema {h5.attrs.get('schema')!r})")

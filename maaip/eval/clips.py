@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 from maaip.data.datasets import SCHEMA_INTERACTION, SCHEMA_SINGLE, DatasetError, read_interaction, read_single
-from maaip.errors import require_file
+from maaip.errors import one_line, require_file
 
 _SHOWN_NAMES = 6
 
@@ -48,7 +48,7 @@ def dataset_kind(path: Path | str) -> str:
         with h5py.File(path, "r") as h5:
             schema = h5.attrs.get("schema", "")
     except OSError as exc:
-        raise DatasetError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
+        raise DatasetError(f"{path}: not a readable HDF5 file ({one_line(exc)})") from None
     schema = schema.decode() if isinstance(schema, bytes) else str(schema)
     if schema == SCHEMA_SINGLE:
         return "single"

@@ -53,7 +53,7 @@ import numpy as np  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
 
 from maaip.data.takes import atomic_path, cannot_write, give_default_mode, make_folder  # noqa: E402
-from maaip.errors import MaaipError  # noqa: E402
+from maaip.errors import MaaipError, one_line  # noqa: E402
 from maaip.sim.humanoid import QPOS_SIZE  # noqa: E402
 from maaip.sim.scene import POLICY_HZ, Scene, build_scene  # noqa: E402
 
@@ -140,7 +140,7 @@ def _gl_context(width: int, height: int):  # noqa: ANN202  (a backend-specific c
         if GL_BACKEND == "glfw" and caught:
             raise RuntimeError(str(caught[0].message))
     except Exception as exc:  # noqa: BLE001  (any backend failure: one actionable line)
-        detail = " ".join(str(exc).split()) or type(exc).__name__
+        detail = one_line(exc) or type(exc).__name__
         raise RenderError(
             f"offscreen OpenGL ({GL_BACKEND}) is not available: {detail}. Install libegl1 and libgl1-mesa-dri "
             "(EGL), or libosmesa6 and set MUJOCO_GL=osmesa") from None
@@ -172,7 +172,7 @@ class OffscreenRenderer:
             self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         except mujoco.FatalError as exc:  # e.g. MUJOCO_GL=glfw without a display: no GL was loaded
             self._gl.free()
-            raise RenderError(f"OpenGL ({GL_BACKEND}) could not render: {' '.join(str(exc).split())}. Without a "
+            raise RenderError(f"OpenGL ({GL_BACKEND}) could not render: {one_line(exc)}. Without a "
                               "display set MUJOCO_GL=egl (or osmesa)") from None
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._scene = mujoco.MjvScene(model, maxgeom=2000)

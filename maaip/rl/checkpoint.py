@@ -19,7 +19,7 @@ from typing import Any
 
 import torch
 
-from maaip.errors import MaaipError
+from maaip.errors import MaaipError, one_line
 
 LAST = "last.pt"
 
@@ -105,7 +105,7 @@ def _unreadable(path: Path, exc: Exception) -> str:
         return f"the checkpoint is truncated or corrupt ({size} bytes; a copy cut short?){fallback}"
     if head.startswith(b"\x89HDF"):
         return "an HDF5 file (a dataset?), not a checkpoint (give a run folder or its checkpoints/*.pt)"
-    return f"not a maaip checkpoint (give a run folder or its checkpoints/*.pt; torch: {' '.join(str(exc).split())})"
+    return f"not a maaip checkpoint (give a run folder or its checkpoints/*.pt; torch: {one_line(exc)})"
 
 
 def require_trained_datasets(paths: list[str], run_dir: Path | str, flags: str) -> None:

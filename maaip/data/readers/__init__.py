@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from maaip.data.capture import Capture, CaptureError
-from maaip.errors import counted
+from maaip.errors import counted, one_line
 
 #: Length of one file unit in metres. "cmu" is the CMU ASF length unit: ``length 0.45`` in the
 #: ASF means one unit = 1/0.45 inch = 0.05644 m.
@@ -49,6 +49,17 @@ _UP_ROTATIONS: dict[str, np.ndarray] = {
 
 #: How a user gives a capture the rate its file lacks (the readers' ``rate=`` argument).
 RATE_HINT = "its rate in a captures.toml beside it ([defaults] rate = 30.0; schema in maaip/data/manifest.py)"
+
+#: Slowest capture rate taken (Hz); a slower one is a typo, usually a frame time (1/120 s = 0.00833).
+MIN_CAPTURE_RATE = 1.0
+
+
+def rate_problem(value: float) -> str | None:
+    """Why ``value`` is no capture rate in Hz (below :data:`MIN_CAPTURE_RATE`), or None."""
+    if value >= MIN_CAPTURE_RATE:
+        return None
+    return (f"{value:g} Hz is below {MIN_CAPTURE_RATE:g} Hz; a rate is frames per second, and {value:g} looks "
+            f"like a frame time in seconds (1/{value:g} = {1.0 / value:.6g} Hz)")
 
 
 def normalize_units(units: str, source: str = "") -> str:
@@ -176,11 +187,6 @@ def join_label_fragments(capture: Capture) -> Capture:
                    flags={name: mask[:, keep] for name, mask in flags.items()})
 
 
-def one_line(text: object) -> str:
-    """Collapse a (library) message to one line so errors never carry tracebacks or dumps."""
-    return " ".join(str(text).split())
-
-
 @contextmanager
 def wrap_errors(source: str, what: str) -> Iterator[None]:
     """Turn any non-CaptureError exception into ``CaptureError("<source>: cannot read <what>: ...")``."""
@@ -244,11 +250,13 @@ def read_capture(
 __all__ = [
     "Capture",
     "CaptureError",
+    "MIN_CAPTURE_RATE",
     "RATE_HINT",
     "UNIT_SCALES",
     "join_label_fragments",
     "normalize_units",
     "normalize_up_axis",
+    "rate_problem",
     "read_bvh",
     "read_c3d",
     "read_capture",

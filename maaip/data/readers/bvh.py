@@ -38,6 +38,7 @@ import numpy as np
 
 from maaip.data.capture import Capture, CaptureError
 from maaip.data.readers import (
+    MIN_CAPTURE_RATE,
     RATE_HINT,
     UNIT_SCALES,
     normalize_units,
@@ -52,8 +53,6 @@ _CHANNELS = {
     "xrotation": "Xrotation", "yrotation": "Yrotation", "zrotation": "Zrotation",
 }
 _KEYWORDS = {"ROOT", "JOINT", "End", "OFFSET", "CHANNELS", "{", "}", "MOTION"}
-#: Slowest rate a Frame Time may give (Hz), as manifest.MIN_CAPTURE_RATE for a manifest's rate.
-_MIN_RATE = 1.0
 #: Typical body size (largest joint bounding-box side, End Sites included), to guess the unit.
 _REFERENCE_SIZE_M = 1.6
 
@@ -362,10 +361,10 @@ def read_bvh(
             used_rate = float(rate)
         elif frame_time > 0:
             used_rate = rate_from_frame_time(frame_time_text)
-            if used_rate < _MIN_RATE:  # "Frame Time: 120": a rate typed as the frame time
+            if used_rate < MIN_CAPTURE_RATE:  # "Frame Time: 120": a rate typed as the frame time
                 raise CaptureError(f"{source}: Frame Time {frame_time_text} s is {used_rate:.3g} frames per second, "
-                                   f"below {_MIN_RATE:g} Hz; Frame Time is seconds per frame ({frame_time:g} Hz would "
-                                   f"be Frame Time {1.0 / frame_time:.6g}), or give {RATE_HINT}")
+                                   f"below {MIN_CAPTURE_RATE:g} Hz; Frame Time is seconds per frame ({frame_time:g} "
+                                   f"Hz would be Frame Time {1.0 / frame_time:.6g}), or give {RATE_HINT}")
         else:
             raise CaptureError(f"{source}: Frame Time is {frame_time}; give {RATE_HINT}")
         if not (np.isfinite(used_rate) and used_rate > 0):

@@ -21,6 +21,7 @@ import numpy as np
 
 from maaip.data.capture import Capture, CaptureError, NotMarkerData
 from maaip.data.readers import (
+    MIN_CAPTURE_RATE,
     RATE_HINT,
     UNIT_SCALES,
     join_label_fragments,
@@ -179,8 +180,6 @@ def _slow_table(body: str, first_line: int, width: int, lead: list[str], n_marke
         raise
 
 
-#: Slowest rate taken (Hz), as manifest.MIN_CAPTURE_RATE for a manifest's rate.
-_MIN_RATE = 1.0
 #: A Time step longer than this many frame periods skips frames (QTM writes every frame).
 _MAX_STEP_PERIODS = 2.5
 #: Most frames the Time column may skip in all, as a multiple of the rows (each becomes a NaN frame).
@@ -329,13 +328,13 @@ def _parse(text: str, source: str, up_axis: str | None, units: str | None, rate:
         raise CaptureError(f"{source}: no FREQUENCY in the header; give {RATE_HINT}")
     if not (np.isfinite(used_rate) and used_rate > 0):
         raise CaptureError(f"{source}: unusable sample rate {used_rate!r}; give {RATE_HINT}")
-    if rate is None and used_rate < _MIN_RATE:
+    if rate is None and used_rate < MIN_CAPTURE_RATE:
         if file_rate is not None:
-            raise CaptureError(f"{source}: FREQUENCY {header['FREQUENCY'][0]} is below {_MIN_RATE:g} Hz; it is frames "
-                               f"per second, and {file_rate:g} looks like a frame time (1/{file_rate:g} = "
+            raise CaptureError(f"{source}: FREQUENCY {header['FREQUENCY'][0]} is below {MIN_CAPTURE_RATE:g} Hz; it is "
+                               f"frames per second, and {file_rate:g} looks like a frame time (1/{file_rate:g} = "
                                f"{1.0 / file_rate:.6g} Hz); give {RATE_HINT}")
-        raise CaptureError(f"{source}: the Time column steps {1.0 / used_rate:g} s a row, below {_MIN_RATE:g} frame "
-                           f"per second (is it in seconds?); give {RATE_HINT}")
+        raise CaptureError(f"{source}: the Time column steps {1.0 / used_rate:g} s a row, below "
+                           f"{MIN_CAPTURE_RATE:g} frame per second (is it in seconds?); give {RATE_HINT}")
 
     first_frame = int(frame_col[0]) if frame_col is not None and np.isfinite(frame_col[0]) else 1
     timestamps = None
